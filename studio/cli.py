@@ -38,6 +38,13 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
 
 
+def _setting(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), value.strip()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="face-studio", description="Procedural, animatable 3D human faces.")
     parser.add_argument("--version", action="version", version=f"face-studio {__version__}")
@@ -49,6 +56,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_positive_int, default=0, help="seed; face i depends on (seed, i) only")
     p.add_argument("--sigma", type=_number, default=3.0, help="truncation per PCA component, in SD (default 3)")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
+                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
+    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
+
+    p = sub.add_parser("identikit", help="a face from slider values and shape choices")
+    p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
+                   help="a slider (nose_length=70%% of the population's range, or nose_length=52mm), "
+                        "a shape (face_shape=oval, chin_shape=square) or a look (skin_tone=tan, "
+                        "eye_color=green, eyebrow_thickness=1.5); repeat for more")
+    p.add_argument("--list", action="store_true", help="list the sliders, shapes and looks, then stop")
+    p.add_argument("--out", help="output folder")
+    p.add_argument("--name", default="identikit", help="file name stem (default identikit)")
     p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
@@ -138,6 +157,23 @@ def run(args: argparse.Namespace) -> int:
                                      progress=_progress_bar(args.count, "random faces"))
         print(f"wrote {len(result.faces)} face(s) to {result.out}"
               + (f"; contact sheet {result.contact_sheet}" if result.contact_sheet else ""))
+    elif args.command == "identikit":
+        if args.list:
+            print(studio.identikit_table())
+            return 0
+        if not args.out:
+            raise StudioError("identikit needs --out (or --list)")
+        settings = dict(args.settings)
+        if len(settings) != len(args.settings):
+            raise StudioError("a setting is given twice")
+        face = studio.identikit_from_settings(settings, name=args.name)
+        files = face.save(Path(args.out), args.formats, args.size)
+        for miss in face.generator["unmet"]:
+            _warn(f"not met: {miss['request']}: wanted {miss['wanted']}, got {miss['got']}")
+        asked = sum(len(v) for v in face.generator["requests"].values())
+        met = asked - len(face.generator["unmet"])
+        print(f"identikit face ({face.generator['source']}): {met} of {asked} requests met, Mahalanobis distance "
+              f"{face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
     elif args.command == "calibrate":
         face = studio.load_face(args.fdp_file)
         files = face.save(Path(args.out), ("fdp",) + tuple(f for f in args.formats if f != "fdp"), args.size)

@@ -83,3 +83,24 @@ NORMAL_SMOOTHING_SWEEPS = 30
 #: angles (AU = 1e-5 rad).
 FAP_LIMIT_UNITS = 4096.0
 FAP_LIMIT_AU = 314159.0
+
+# --- identikit ---------------------------------------------------------------
+#: A slider request counts as met within this fraction of its population range.
+IDENTIKIT_SLIDER_TOLERANCE = 0.005
+#: Standardised PCA scores are bounded to ±this in the identikit solve (a face
+#: beyond it is no longer plausible, whatever it was asked to be).
+IDENTIKIT_Z_LIMIT = 4.0
+#: The identikit never returns a face farther than this from the mean face
+#: (Mahalanobis distance in the FDP model; the database's largest is about 8.1,
+#: its 99th percentile 7.3): beyond, requests are reported unmet instead.
+#: Faces at 11 still look human (checked by eye); at 17 the teeth came
+#: through the cheeks.
+IDENTIKIT_MAX_MAHALANOBIS = 11.0
+#: Iteration limit of one constrained (SLSQP) solve.
+IDENTIKIT_MAX_ITERATIONS = 60
+#: Finite-difference step of the constraint Jacobians, in z units.
+IDENTIKIT_FD_STEP = 1e-4
+#: Weight of the squared (range-scaled) misses in the softened solve, against
+#: 1/2 |z|^2: a miss of 1 % of a range costs as much as about 1.4 SD.
+IDENTIKIT_SOFT_WEIGHT = 1e4
+

@@ -21,6 +21,7 @@ from .generic.fapu import FAPU, compute_fapu
 from .io.atomic import atomic_dir, atomic_path
 from .io.fdp_file import write_fdp_file
 from .io.mesh_export import write_glb, write_obj, write_ply
+from .render.materials import Appearance
 
 if TYPE_CHECKING:
     from .studio import Studio
@@ -51,12 +52,15 @@ class Face:
     studio : Studio
     name : str
         Used for file names.
+    appearance : Appearance
+        Skin and iris colour, eyebrow thickness (renders, exports, the FDP file).
     """
 
     fdps: np.ndarray
     generator: dict
     studio: "Studio" = field(repr=False)
     name: str = "face"
+    appearance: Appearance = field(default_factory=Appearance)
 
     @cached_property
     def calibration(self) -> CalibrationResult:
@@ -94,8 +98,14 @@ class Face:
         """A rendered picture of the calibrated face (cached per view and size)."""
         key = (view, size)
         if key not in self._renders:
-            self._renders[key] = Image.fromarray(self.studio.renderer.render(self.vertices, view, size).color)
+            self._renders[key] = Image.fromarray(self.render_vertices(self.vertices, view, size))
         return self._renders[key]
+
+    def render_vertices(self, vertices: np.ndarray, view: str = "front", size: int = 512, **kwargs) -> np.ndarray:
+        """Render any pose of this face (same topology) with its appearance: (size, size, 3) uint8."""
+        a = self.appearance
+        return self.studio.renderer.render(vertices, view, size, skin_color=a.skin_color, iris_color=a.iris_color,
+                                           brow_thickness=a.eyebrow_thickness, **kwargs).color
 
     @cached_property
     def _renders(self) -> dict[tuple[str, int], Image.Image]:
@@ -130,16 +140,16 @@ class Face:
         with atomic_dir(folder) as stage:
             if "fdp" in formats:
                 generator = dict(self.generator)
-                write_fdp_file(stage / f"{self.name}.fdp.json", self.fdps, generator, self.measures)
+                write_fdp_file(stage / f"{self.name}.fdp.json", self.fdps, generator, self.measures, self.appearance)
                 written.append(f"{self.name}.fdp.json")
             if "obj" in formats:
-                write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh)
+                write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh, self.appearance)
                 written += [f"{self.name}.obj", f"{self.name}.mtl"]
             if "glb" in formats:
-                write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh)
+                write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh, self.appearance)
                 written.append(f"{self.name}.glb")
             if "ply" in formats:
-                write_ply(stage / f"{self.name}.ply", self.vertices, self.studio.mesh)
+                write_ply(stage / f"{self.name}.ply", self.vertices, self.studio.mesh, self.appearance)
                 written.append(f"{self.name}.ply")
             if "png" in formats:
                 with atomic_path(stage / f"{self.name}.png") as tmp:

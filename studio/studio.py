@@ -26,7 +26,10 @@ from .io.fdp_file import read_fdp_file
 from .population.database import FaceDatabase, build_database, check_count, default_database
 from .population.measures import MeasureSet, load_measures
 from .population.pca import FDPModel, fit_fdp_model
+from .generators.identikit import IdentikitSpace, check_request, solve_identikit
+from .generators.identikit_rules import IdentikitRules, load_identikit_rules
 from .population.sampling import check_seed, check_sigma
+from .render.materials import Appearance
 
 log = logging.getLogger(__name__)
 
@@ -99,15 +102,17 @@ class Studio:
         return FaceRenderer(self.mesh, self.feature_points)
 
     # --- faces --------------------------------------------------------------
-    def face_from_fdps(self, points, generator: dict | None = None, name: str = "face") -> Face:
+    def face_from_fdps(self, points, generator: dict | None = None, name: str = "face",
+                       appearance: Appearance | None = None) -> Face:
         """A face from an (84, 3) FDP array (millimetres, generic frame)."""
-        return Face(fdps=check_fdp_array(points), generator=dict(generator or {}), studio=self, name=name)
+        return Face(fdps=check_fdp_array(points), generator=dict(generator or {}), studio=self, name=name,
+                    appearance=appearance or Appearance())
 
     def load_face(self, path: str | Path) -> Face:
         """A face from an FDP file."""
         doc = read_fdp_file(path)
         stem = Path(path).name.split(".")[0] or "face"
-        return self.face_from_fdps(doc.points, doc.generator, name=stem)
+        return self.face_from_fdps(doc.points, doc.generator, name=stem, appearance=doc.appearance)
 
     def random_faces(self, count: int, seed: int = 0, sigma: float = 3.0, start: int = 0) -> list[Face]:
         """Random faces ``start .. start + count - 1`` of a seed (each depends on (seed, index) only)."""
@@ -119,6 +124,114 @@ class Studio:
         return [self.face_from_fdps(p, {"name": "random", "seed": seed, "index": start + k, "sigma": sigma,
                                         "model": model_info}, name=f"face_{start + k:04d}")
                 for k, p in enumerate(sets)]
+
+    # --- identikit ------------------------------------------------------------
+    @cached_property
+    def identikit_rules(self) -> IdentikitRules:
+        return load_identikit_rules()
+
+    @cached_property
+    def identikit_space(self) -> IdentikitSpace:
+        """Population statistics of the identikit (built once, about 2 s with the database)."""
+        return IdentikitSpace(self.model, self.database, self.identikit_rules, self.measures, self.parts,
+                              self.feature_points, self.mesh.vertices)
+
+    def appearance(self, skin_tone: str | None = None, eye_color: str | None = None,
+                   eyebrow_thickness: float | None = None) -> Appearance:
+        """An appearance from the identikit's choices (``rules/identikit.toml``); None keeps the default."""
+        rules = self.identikit_rules.appearance
+        skin = rules.skin(skin_tone or rules.default_skin_tone)
+        eye = rules.eye(eye_color or rules.default_eye_color)
+        thickness = rules.brow_default if eyebrow_thickness is None else eyebrow_thickness
+        try:
+            thickness = float(thickness)
+        except (TypeError, ValueError):
+            raise StudioError(f"eyebrow_thickness = {eyebrow_thickness!r} is not a number") from None
+        lo, hi = rules.brow_range
+        if not np.isfinite(thickness) or not lo <= thickness <= hi:
+            raise StudioError(f"eyebrow_thickness = {eyebrow_thickness!r}: allowed {lo:g}..{hi:g}")
+        return Appearance(skin.color, eye.color, thickness, (("skin_tone", skin.name), ("eye_color", eye.name)))
+
+    def identikit(self, values: dict | None = None, positions: dict | None = None, categories: dict | None = None,
+                  appearance: Appearance | None = None, name: str = "identikit") -> Face:
+        """The most plausible face meeting slider values and category choices.
+
+        Parameters
+        ----------
+        values : dict of str to float, optional
+            Slider measures in their units (mm), within the population's range.
+        positions : dict of str to float, optional
+            Slider positions 0..100 % (database minimum .. maximum).
+        categories : dict of str to str, optional
+            E.g. ``{"face_shape": "oval", "chin_shape": "square"}``.
+        appearance : Appearance, optional
+            See :meth:`appearance`.
+
+        Returns
+        -------
+        Face
+            ``face.generator["unmet"]`` lists the requests it could not meet
+            (empty when all are met), each with by how much.
+        """
+        space = self.identikit_space
+        request = check_request(space, values, positions, categories)
+        result = solve_identikit(space, request)
+        generator = {
+            "name": "identikit",
+            "requests": {"values": {k: round(v, 4) for k, v in request.values.items()},
+                         "categories": dict(request.categories)},
+            "source": result.source,
+            "unmet": [{"request": u.name, "wanted": u.wanted, "got": u.got, "off_by": round(u.off_by, 4),
+                       "unit": u.unit} for u in result.unmet],
+        }
+        return self.face_from_fdps(result.points, generator, name=name, appearance=appearance)
+
+    def identikit_table(self) -> str:
+        """The identikit's sliders (population range, median), shapes and looks, as text."""
+        space, rules = self.identikit_space, self.identikit_rules
+        lines = ["sliders (NAME=P% of the population's range, or NAME=VALUE in the unit):"]
+        for s in rules.sliders:
+            median = float(np.median(space._sorted[s.measure]))
+            lines.append(f"  {s.measure:<18} {s.label:<18} {space.low[s.measure]:7.1f} .. {space.high[s.measure]:7.1f}"
+                         f" {s.unit}  (median {median:.1f})")
+        for d in rules.descriptors:
+            counts = np.bincount(space.database_labels[d.name], minlength=len(d.choices))
+            lines.append(f"{d.name} ({d.label}): " + ", ".join(
+                f"{c.name} ({n} of {len(space.database_points)} database faces)" for c, n in zip(d.choices, counts)))
+        a = rules.appearance
+        lines.append("skin_tone: " + ", ".join(s.name for s in a.skin_tones) + f" (default {a.default_skin_tone})")
+        lines.append("eye_color: " + ", ".join(s.name for s in a.eye_colors) + f" (default {a.default_eye_color})")
+        lines.append(f"eyebrow_thickness: {a.brow_range[0]:g} .. {a.brow_range[1]:g} (default {a.brow_default:g})")
+        return "\n".join(lines)
+
+    def identikit_from_settings(self, settings: dict[str, str], name: str = "identikit") -> Face:
+        """:meth:`identikit` from text settings, as the CLI takes them.
+
+        ``slider=70%`` (position), ``slider=52mm`` or ``slider=52`` (value in
+        the slider's unit), ``face_shape=oval``, ``skin_tone=tan``,
+        ``eye_color=green``, ``eyebrow_thickness=1.5``.
+        """
+        rules = self.identikit_rules
+        values, positions, categories, look = {}, {}, {}, {}
+        descriptors = {d.name for d in rules.descriptors}
+        for key, raw in settings.items():
+            text = str(raw).strip()
+            if key in rules.slider_names:
+                unit = rules.slider(key).unit
+                if text.endswith("%"):
+                    positions[key] = _number_or_error(key, text[:-1], "a slider position like 70%")
+                else:
+                    number = text[: -len(unit)] if text.endswith(unit) else text
+                    values[key] = _number_or_error(key, number, f"a slider position like 70% or a value in {unit}")
+            elif key in descriptors:
+                categories[key] = text
+            elif key in ("skin_tone", "eye_color", "eyebrow_thickness"):
+                look[key] = text
+            else:
+                known = list(rules.slider_names) + sorted(descriptors) + ["skin_tone", "eye_color", "eyebrow_thickness"]
+                raise StudioError(f"unknown setting {key!r}; known: {', '.join(known)}")
+        appearance = self.appearance(look.get("skin_tone"), look.get("eye_color"), look.get("eyebrow_thickness"))
+        return self.identikit(values, positions, categories, appearance, name=name)
 
     # --- jobs ---------------------------------------------------------------
     def write_random(self, out: str | Path, count: int, seed: int = 0, sigma: float = 3.0,
@@ -262,3 +375,13 @@ class Studio:
         box = tuple(int(round(c * 2 * size)) for c in (0.2, 0.24, 0.8, 0.84))  # brows to chin
         small = (np.asarray(Image.fromarray(f).crop(box).resize((size, size), Image.LANCZOS)) for f in frames)
         return [write_fap(out_dir / "demo_clip.fap", track), write_gif(out_dir / "demo_clip.gif", small, track.fps)]
+
+
+def _number_or_error(name: str, text: str, expected: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise StudioError(f"{name} = {text!r}: give {expected}") from None
+    if not np.isfinite(value):
+        raise StudioError(f"{name} = {text!r}: give {expected}")
+    return value

@@ -50,7 +50,7 @@ def test_formula_is_vectorised(fdps, database):
     ("dist(8.3, 8.4)", "expected a feature point"),
     ("dist('8.3')", "takes two points"),
     ("'8.3' + 1", "unsupported"),
-    ("x", "unsupported"),
+    ("x", "unknown name 'x'"),
 ])
 def test_formula_errors(fdps, text, message):
     with pytest.raises(DataFileError, match=message):

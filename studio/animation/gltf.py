@@ -142,13 +142,13 @@ def _quat(state: RigState) -> np.ndarray:
     return rot.as_quat()
 
 
-def animated_glb_bytes(animator, states: Iterable[RigState], fps: float) -> bytes:
+def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appearance=None) -> bytes:
     """The GLB of a face animated through a sequence of rig states."""
     rig = animator.rig
     mesh = rig.mesh
     rest = rig.rest
     styles, _ = load_materials()
-    colors = vertex_colors(mesh)
+    colors = vertex_colors(mesh, appearance)
     names, fields = target_fields(animator)
     weights, quats = [], []
     for st in states:
@@ -212,6 +212,6 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float) -> byte
             + struct.pack("<II", len(b.blob), 0x004E4942) + bytes(b.blob))
 
 
-def write_animated_glb(path: str | Path, animator, states: Iterable[RigState], fps: float) -> Path:
-    """Write an animated GLB atomically."""
-    return write_bytes_atomic(path, animated_glb_bytes(animator, states, fps))
+def write_animated_glb(path: str | Path, animator, states: Iterable[RigState], fps: float, appearance=None) -> Path:
+    """Write an animated GLB atomically (``appearance``: the face's colours)."""
+    return write_bytes_atomic(path, animated_glb_bytes(animator, states, fps, appearance))

@@ -19,14 +19,14 @@ def write_expression(studio, face_path, name: str, intensity: float, out, view: 
     """Render (or export) a face with an expression (intensity 0..63)."""
     out = _check_pose_output(out)
     face = studio.load_face(face_path)
-    return _write_pose(studio, face.animator.expression(name, intensity), out, view, size)
+    return _write_pose(studio, face, face.animator.expression(name, intensity), out, view, size)
 
 
 def write_viseme(studio, face_path, viseme, amount: float, out, view: str = "front", size: int = 512) -> Path:
     """Render (or export) a face with a viseme (number or phoneme; amount 0..1)."""
     out = _check_pose_output(out)
     face = studio.load_face(face_path)
-    return _write_pose(studio, face.animator.viseme(viseme, amount), out, view, size)
+    return _write_pose(studio, face, face.animator.viseme(viseme, amount), out, view, size)
 
 
 def _check_pose_output(out) -> Path:
@@ -36,17 +36,17 @@ def _check_pose_output(out) -> Path:
     return out
 
 
-def _write_pose(studio, vertices, out: Path, view: str, size: int) -> Path:
+def _write_pose(studio, face, vertices, out: Path, view: str, size: int) -> Path:
     suffix = out.suffix.lower()
     prepare_output_dir(out.parent if str(out.parent) else ".")
     if suffix == ".png":
-        image = Image.fromarray(studio.renderer.render(vertices, view, size).color)
+        image = Image.fromarray(face.render_vertices(vertices, view, size))
         with atomic_path(out) as tmp:
             image.save(tmp, format="PNG")
         return out
     from ..io.mesh_export import write_glb, write_obj, write_ply
 
-    {".obj": write_obj, ".glb": write_glb, ".ply": write_ply}[suffix](out, vertices, studio.mesh)
+    {".obj": write_obj, ".glb": write_glb, ".ply": write_ply}[suffix](out, vertices, studio.mesh, face.appearance)
     return out
 
 
@@ -87,14 +87,13 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
     if out.suffix.lower() == ".glb":
         from .gltf import write_animated_glb
 
-        write_animated_glb(out, animator, states, fps)
+        write_animated_glb(out, animator, states, fps, face.appearance)
         return out, count
     bar = progress(count) if progress else None
-    renderer = studio.renderer
 
     def frames():
         for state in states:
-            yield renderer.render(animator.rig.deform(state), view, size, antialias=antialias).color
+            yield face.render_vertices(animator.rig.deform(state), view, size, antialias=antialias)
             if bar is not None:
                 bar.update(1)
 

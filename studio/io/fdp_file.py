@@ -12,7 +12,8 @@ JSON, UTF-8, schema ``face-studio-fdp`` version 1 (documented in the README,
       "fapu": {"IRISD0": ..., "ES0": ..., "ENS0": ..., "MNS0": ..., "MW0": ...,
                "units": {"IRISD": ..., "ES": ..., "ENS": ..., "MNS": ..., "MW": ..., "AU": 1e-05}},
       "generator": {...},          # optional: how the set was made
-      "measures": {...}            # optional: identikit measures (mm)
+      "measures": {...},           # optional: identikit measures (mm)
+      "appearance": {...}          # optional: skin and iris colours, eyebrow thickness
     }
 
 All 84 points of groups 2-11 are required, in the generic face's frame. The
@@ -32,6 +33,7 @@ import numpy as np
 from ..errors import DataFileError
 from ..generic.fapu import FAPU, compute_fapu
 from ..generic.feature_points import load_feature_points
+from ..render.materials import Appearance
 from .atomic import write_bytes_atomic
 from .datafile import read_text
 
@@ -62,6 +64,7 @@ class FDPFile:
     fapu: FAPU
     generator: dict = field(default_factory=dict)
     measures: dict = field(default_factory=dict)
+    appearance: "Appearance | None" = None
 
 
 def _round(x: float) -> float:
@@ -69,7 +72,8 @@ def _round(x: float) -> float:
     return 0.0 if value == 0 else value  # no "-0.0": byte-identical output
 
 
-def fdp_document(points: np.ndarray, generator: dict | None = None, measures: dict | None = None) -> dict:
+def fdp_document(points: np.ndarray, generator: dict | None = None, measures: dict | None = None,
+                 appearance: "Appearance | None" = None) -> dict:
     """The JSON document for an FDP set (validated)."""
     fdps = load_feature_points()
     p = np.asarray(points, dtype=np.float64)
@@ -91,13 +95,15 @@ def fdp_document(points: np.ndarray, generator: dict | None = None, measures: di
         doc["generator"] = generator
     if measures:
         doc["measures"] = {k: _round(v) for k, v in measures.items()}
+    if appearance is not None and appearance != Appearance():
+        doc["appearance"] = appearance.to_dict()
     return doc
 
 
 def write_fdp_file(path: str | Path, points: np.ndarray, generator: dict | None = None,
-                   measures: dict | None = None) -> Path:
+                   measures: dict | None = None, appearance: "Appearance | None" = None) -> Path:
     """Write an FDP file atomically (deterministic bytes for the same input)."""
-    doc = fdp_document(points, generator, measures)
+    doc = fdp_document(points, generator, measures, appearance)
     text = json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
     return write_bytes_atomic(path, text.encode("utf-8"))
 
@@ -139,8 +145,9 @@ def parse_fdp_document(doc, where: str = "FDP file") -> FDPFile:
         raise DataFileError(f"{where}: {exc}") from None
     generator = doc.get("generator", {})
     measures = doc.get("measures", {})
+    appearance = Appearance.from_dict(doc["appearance"], f"{where}: appearance") if "appearance" in doc else None
     return FDPFile(points=points, fapu=fapu, generator=generator if isinstance(generator, dict) else {},
-                   measures=measures if isinstance(measures, dict) else {})
+                   measures=measures if isinstance(measures, dict) else {}, appearance=appearance)
 
 
 def read_fdp_file(path: str | Path) -> FDPFile:

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from ..render.materials import load_materials, srgb_to_linear
+from ..render.materials import Appearance, load_materials, srgb_to_linear
+from ..render.painting import SKIN_MATERIALS
 from .atomic import write_bytes_atomic
 
 #: glTF's unit is the metre.
@@ -63,36 +64,45 @@ def obj_text(vertices: np.ndarray, mesh: GenericMesh, mtl_name: str) -> str:
     return out.getvalue()
 
 
-def mtl_text() -> str:
-    """MTL text with one entry per ICT material (colours sRGB)."""
+def _skin_color(name: str, style, appearance: Appearance | None):
+    if appearance is not None and appearance.skin_color is not None and name in SKIN_MATERIALS:
+        return tuple(appearance.skin_color)
+    return style.color
+
+
+def mtl_text(appearance: Appearance | None = None) -> str:
+    """MTL text with one entry per ICT material (colours sRGB; the skin's from the appearance)."""
     styles, _ = load_materials()
     lines = ["# Face Studio materials (sRGB colours; see generic_face/materials.toml)"]
     for name, s in styles.items():
         shininess = (1.0 - s.roughness) ** 2 * 900 + 10
-        lines += [f"newmtl {name}", "Ka 0 0 0", "Kd %.4f %.4f %.4f" % s.color, "Ks 0.04 0.04 0.04",
+        lines += [f"newmtl {name}", "Ka 0 0 0", "Kd %.4f %.4f %.4f" % _skin_color(name, s, appearance),
+                  "Ks 0.04 0.04 0.04",
                   f"Ns {shininess:.1f}", f"d {s.alpha:.3f}", "illum 2", ""]
     return "\n".join(lines)
 
 
-def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None) -> list[Path]:
+def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
+              appearance: Appearance | None = None) -> list[Path]:
     """Write ``path`` (.obj) and its ``.mtl`` beside it, atomically."""
     mesh = mesh or load_generic_mesh()
     path = Path(path)
     mtl = path.with_suffix(".mtl")
-    write_bytes_atomic(mtl, mtl_text().encode("utf-8"))
+    write_bytes_atomic(mtl, mtl_text(appearance).encode("utf-8"))
     write_bytes_atomic(path, obj_text(vertices, mesh, mtl.name).encode("utf-8"))
     return [path, mtl]
 
 
-def vertex_colors(mesh: GenericMesh) -> np.ndarray:
+def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np.ndarray:
     """(V, 3) sRGB colour per vertex: materials, painted eyes, brows and mouth."""
     from ..generic.feature_points import load_feature_points
     from ..render.painting import vertex_colors as painted
 
-    return painted(mesh, load_feature_points())
+    a = appearance or Appearance()
+    return painted(mesh, load_feature_points(), a.skin_color, a.iris_color, a.eyebrow_thickness)
 
 
-def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None) -> bytes:
+def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None) -> bytes:
     """glTF 2.0 binary of the face, one mesh per ICT material (metres)."""
     import trimesh
     from trimesh.visual.material import PBRMaterial
@@ -100,7 +110,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None) -> bytes:
 
     mesh = mesh or load_generic_mesh()
     styles, _ = load_materials()
-    colors = vertex_colors(mesh)
+    colors = vertex_colors(mesh, appearance)
     scene = trimesh.Scene()
     tris, tmat = mesh.triangles, mesh.triangle_material
     # per-corner uv index, in the same triangle order as mesh.triangles
@@ -126,7 +136,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None) -> bytes:
             part = trimesh.Trimesh(positions, local_faces, vertex_colors=(rgba * 255).round().astype(np.uint8),
                                    process=False)
         else:
-            color = tuple(srgb_to_linear(style.color)) if style else (1.0, 1.0, 1.0)
+            color = tuple(srgb_to_linear(_skin_color(name, style, appearance))) if style else (1.0, 1.0, 1.0)
             alpha = style.alpha if style else 1.0
             material = PBRMaterial(name=name, baseColorFactor=[*color, alpha],
                                    metallicFactor=style.metallic if style else 0.0,
@@ -139,15 +149,16 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None) -> bytes:
     return scene.export(file_type="glb")
 
 
-def write_glb(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None) -> Path:
+def write_glb(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
+              appearance: Appearance | None = None) -> Path:
     """Write a GLB atomically."""
-    return write_bytes_atomic(path, glb_bytes(vertices, mesh))
+    return write_bytes_atomic(path, glb_bytes(vertices, mesh, appearance))
 
 
-def ply_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None) -> bytes:
+def ply_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None) -> bytes:
     """Binary PLY: all vertices in generic order, triangles, sRGB vertex colours."""
     mesh = mesh or load_generic_mesh()
-    colors = (vertex_colors(mesh) * 255).round().astype(np.uint8)
+    colors = (vertex_colors(mesh, appearance) * 255).round().astype(np.uint8)
     v = _clean(vertices, 4).astype(np.float32)
     t = mesh.triangles.astype(np.int32)
     header = "\n".join([
@@ -165,6 +176,7 @@ def ply_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None) -> bytes:
     return header + vert.tobytes() + face.tobytes()
 
 
-def write_ply(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None) -> Path:
+def write_ply(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
+              appearance: Appearance | None = None) -> Path:
     """Write a PLY atomically."""
-    return write_bytes_atomic(path, ply_bytes(vertices, mesh))
+    return write_bytes_atomic(path, ply_bytes(vertices, mesh, appearance))

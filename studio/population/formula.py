@@ -11,6 +11,8 @@ are parsed here once and evaluated vectorised over many faces. Grammar
 
 ``dx(a, b)`` is ``a.x - b.x`` (signed, millimetres); ``dist`` is Euclidean.
 Point names are feature-point ids or names of generic_face/feature_points.toml.
+A caller may also allow bare scalar names (``face_length / face_width``): the
+identikit rules build ratios over the measures that way.
 """
 
 from __future__ import annotations
@@ -54,8 +56,10 @@ class Formula:
         return float(out[0]) if single else np.array(out)
 
 
-def parse_formula(text: str, index_of: Callable[[str], int], where: str) -> Formula:
-    """Parse a formula; ``index_of`` maps a point id or name to its row.
+def parse_formula(text: str, index_of: Callable[[str], int], where: str,
+                  names: dict[str, Callable[[np.ndarray], np.ndarray]] | None = None) -> Formula:
+    """Parse a formula; ``index_of`` maps a point id or name to its row, ``names``
+    (optional) bare scalar names to functions of (n, 84, 3) points.
 
     Raises
     ------
@@ -89,6 +93,12 @@ def parse_formula(text: str, index_of: Callable[[str], int], where: str) -> Form
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
             value = float(node.value)
             return lambda p: np.full(p.shape[0], value)
+        if isinstance(node, ast.Name):
+            if names is None or node.id not in names:
+                known = f"; known names: {', '.join(names)}" if names else ""
+                raise DataFileError(f"{where}: unknown name {node.id!r} in formula {text!r}{known}")
+            used.append(node.id)
+            return names[node.id]
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
             inner = scalar(node.operand)
             sign = -1.0 if isinstance(node.op, ast.USub) else 1.0

@@ -60,6 +60,50 @@ def _unit(table: dict, key: str, where: str, default: float | None = None) -> fl
 
 
 @dataclass(frozen=True)
+class Appearance:
+    """How one face looks beyond its shape (the identikit's appearance choices).
+
+    Attributes
+    ----------
+    skin_color, iris_color : (3,) float or None
+        sRGB; None keeps the materials file's.
+    eyebrow_thickness : float
+        0 (none) .. 1 (the materials file's brows) .. 2 (bushy).
+    names : dict
+        The choices' names (skin_tone, eye_color), for files and captions.
+    """
+
+    skin_color: tuple[float, float, float] | None = None
+    iris_color: tuple[float, float, float] | None = None
+    eyebrow_thickness: float = 1.0
+    names: tuple[tuple[str, str], ...] = ()
+
+    def to_dict(self) -> dict:
+        out: dict = dict(self.names)
+        if self.skin_color is not None:
+            out["skin_color"] = [round(c, 4) for c in self.skin_color]
+        if self.iris_color is not None:
+            out["iris_color"] = [round(c, 4) for c in self.iris_color]
+        out["eyebrow_thickness"] = round(float(self.eyebrow_thickness), 4)
+        return out
+
+    @classmethod
+    def from_dict(cls, doc, where: str = "appearance") -> "Appearance":
+        """Validate an appearance object (as stored in FDP files)."""
+        if not isinstance(doc, dict):
+            raise DataFileError(f"{where}: must be an object")
+        colors = {}
+        for key in ("skin_color", "iris_color"):
+            if key in doc:
+                colors[key] = _color(doc[key], f"{where}: {key}")
+        thickness = doc.get("eyebrow_thickness", 1.0)
+        if isinstance(thickness, bool) or not isinstance(thickness, (int, float)) or not 0 <= thickness <= 5:
+            raise DataFileError(f"{where}: eyebrow_thickness must be a number 0..5")
+        names = tuple((k, str(doc[k])) for k in ("skin_tone", "eye_color") if isinstance(doc.get(k), str))
+        return cls(colors.get("skin_color"), colors.get("iris_color"), float(thickness), names)
+
+
+@dataclass(frozen=True)
 class BrowStyle:
     """Painted eyebrows: a band along each brow's feature points (4.1-4.3-4.5 left,
     4.2-4.4-4.6 right), mm on the generic face."""

@@ -65,7 +65,16 @@ def cavity_factor(vertices: np.ndarray, points: np.ndarray, fdps: FeaturePointSe
     return 1.0 - (1.0 - style.darkest) * _smooth(depth / style.depth_mm)
 
 
-def vertex_colors(mesh: GenericMesh, fdps: FeaturePointSet, skin_color=None, iris_color=None) -> np.ndarray:
+def scaled_brows(style: BrowStyle, thickness: float) -> BrowStyle:
+    """Brows of a thickness 0 (none) .. 1 (as the file) .. 2 (bushy): wider, then darker."""
+    t = float(thickness)
+    opacity = style.opacity * min(t, 1.0) + (1.0 - style.opacity) * 0.5 * max(t - 1.0, 0.0)
+    widths = tuple(w * (0.6 + 0.4 * t) for w in style.half_width_mm)
+    return BrowStyle(style.color, min(opacity, 1.0), widths, style.top_drop_mm, style.feather_mm)
+
+
+def vertex_colors(mesh: GenericMesh, fdps: FeaturePointSet, skin_color=None, iris_color=None,
+                  brow_thickness: float = 1.0) -> np.ndarray:
     """(V, 3) sRGB colour per vertex of the generic topology.
 
     Parameters
@@ -74,9 +83,15 @@ def vertex_colors(mesh: GenericMesh, fdps: FeaturePointSet, skin_color=None, iri
     fdps : FeaturePointSet
     skin_color, iris_color : (3,) float, optional
         Override the materials file's skin and iris colours.
+    brow_thickness : float
+        See :func:`scaled_brows`. Brows are never lighter than half the skin colour.
     """
     styles, _ = load_materials()
     brow, cavity = load_paint()
+    brow = scaled_brows(brow, brow_thickness)
+    if skin_color is not None:
+        brow = BrowStyle(tuple(np.minimum(brow.color, 0.5 * np.asarray(skin_color))), brow.opacity,
+                         brow.half_width_mm, brow.top_drop_mm, brow.feather_mm)
     rest = mesh.vertices
     points = fdps.positions(rest)
     colors = np.ones((mesh.n_vertices, 3))

@@ -145,12 +145,15 @@ class _Geometry:
         n = self.incidence @ np.cross(b - a, c - a)
         return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
-    def colors(self, skin_color, iris_color) -> np.ndarray:
-        """(V, 4) linear RGBA vertex colours (painted once per colour choice)."""
-        key = tuple(None if c is None else tuple(float(x) for x in c) for c in (skin_color, iris_color))
+    def colors(self, skin_color, iris_color, brow_thickness: float = 1.0) -> np.ndarray:
+        """(V, 4) linear RGBA vertex colours (painted once per look)."""
+        key = tuple(None if c is None else tuple(float(x) for x in c) for c in (skin_color, iris_color)) + (
+            float(brow_thickness),)
         cache = self.__dict__.setdefault("_color_cache", {})
+        if len(cache) > 64:  # an app session trying many looks: keep memory bounded
+            cache.clear()
         if key not in cache:
-            rgb = vertex_colors(self.mesh, self.fdps, skin_color, iris_color)
+            rgb = vertex_colors(self.mesh, self.fdps, skin_color, iris_color, brow_thickness)
             cache[key] = np.c_[srgb_to_linear(rgb), np.ones(len(rgb))].astype(np.float32)
         return cache[key]
 
@@ -182,7 +185,8 @@ class FaceRenderer:
                skin_color: tuple[float, float, float] | None = None,
                iris_color: tuple[float, float, float] | None = None,
                only: frozenset[str] | None = None,
-               cut_above_y: float | None = None, antialias: bool = True) -> RenderResult:
+               cut_above_y: float | None = None, antialias: bool = True,
+               brow_thickness: float = 1.0) -> RenderResult:
         """Render a face.
 
         Parameters
@@ -200,6 +204,8 @@ class FaceRenderer:
         cut_above_y : float, optional
             Leave out triangles with a vertex above this height (mm), to look
             inside (e.g. at the tongue below the upper teeth).
+        brow_thickness : float
+            Painted eyebrows, 0 (none) .. 1 (default) .. 2 (bushy).
         antialias : bool
             4x multisampling (default). Without it a 512² frame renders about
             twice as fast on Mesa's software rasteriser, with jagged silhouettes:
@@ -220,8 +226,10 @@ class FaceRenderer:
             raise StudioError(f"vertices must have shape ({self._mesh.n_vertices}, 3)")
         if not np.isfinite(vertices).all():
             raise StudioError("vertices contain NaN or infinite values")
+        if not isinstance(brow_thickness, (int, float)) or not 0 <= brow_thickness <= 5:
+            raise StudioError("brow_thickness must be a number from 0 to 5")
         job = self._worker().submit(self._render_here, vertices, view, int(size), skin_color, iris_color, only,
-                                    cut_above_y, bool(antialias))
+                                    cut_above_y, bool(antialias), float(brow_thickness))
         return job.result()
 
     # --- worker thread only -------------------------------------------------
@@ -236,7 +244,7 @@ class FaceRenderer:
         return self._renderers[key]
 
     def _render_here(self, vertices, view, size, skin_color, iris_color, only, cut_above_y,
-                     antialias=True) -> RenderResult:
+                     antialias=True, brow_thickness=1.0) -> RenderResult:
         geo = self._geometry
         normals = geo.vertex_normals(vertices)
         renderer = self._renderer(size, size, antialias)
@@ -244,14 +252,17 @@ class FaceRenderer:
             # Animation path: one scene per look, size and renderer (GL objects
             # belong to one context), its vertex buffers rewritten in place.
             key = (size, None if skin_color is None else tuple(skin_color),
-                   None if iris_color is None else tuple(iris_color), only, antialias)
+                   None if iris_color is None else tuple(iris_color), only, antialias, brow_thickness)
             if key not in self._scenes:
-                self._scenes[key] = self._build_scene(vertices, normals, skin_color, iris_color, only, None)
+                if len(self._scenes) > 16:  # many looks tried in one session: free the GL buffers
+                    self._release_scenes()
+                self._scenes[key] = self._build_scene(vertices, normals, skin_color, iris_color, only, None,
+                                                      brow_thickness)
             staged = self._scenes[key]
             renderer._platform.make_current()
             self._upload(staged, vertices, normals)
         else:
-            staged = self._build_scene(vertices, normals, skin_color, iris_color, only, cut_above_y)
+            staged = self._build_scene(vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness)
         scene, prims, camera, lights = staged
         pose = camera_pose(view)
         scene.set_pose(camera, pose)
@@ -261,11 +272,11 @@ class FaceRenderer:
         return RenderResult(color=np.ascontiguousarray(color[:, :, :3]), depth=depth,
                             camera_pose=pose, yfov=camera.camera.yfov)
 
-    def _build_scene(self, vertices, normals, skin_color, iris_color, only, cut_above_y):
+    def _build_scene(self, vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness=1.0):
         import pyrender
 
         geo = self._geometry
-        rgba = geo.colors(skin_color, iris_color)
+        rgba = geo.colors(skin_color, iris_color, brow_thickness)
         scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.18, 0.17, 0.17])
         prims = []
         for style, used, local in geo.styles:
@@ -303,6 +314,14 @@ class FaceRenderer:
             node = scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity))
             lights.append((node, np.array(direction)))
         return scene, prims, camera, lights
+
+    def _release_scenes(self) -> None:
+        """Free the GL buffers of the cached animation scenes (worker thread)."""
+        for _, prims, _, _ in self._scenes.values():
+            for prim, _, _ in prims:
+                if prim._in_context():
+                    prim._remove_from_context()
+        self._scenes.clear()
 
     def _upload(self, staged, vertices, normals) -> None:
         """Rewrite the vertex buffers of a built scene (pyrender keeps them on the GPU

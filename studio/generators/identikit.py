@@ -1,0 +1,429 @@
+"""Identikit faces: the most plausible FDP set that meets slider values and
+category choices (Rudomin et al. §3.6).
+
+A face is ``mean + P (sigma * z)`` in the statistical FDP model; its
+Mahalanobis distance is ``|z|``. A request fixes some measures (equalities)
+and some categories (nearest-prototype rules, linear inequalities in the
+standardised ratios); the solver minimises ``|z|^2`` subject to them (SLSQP,
+constraint Jacobians by batched finite differences). When the requests
+cannot all be met — they contradict each other, or only an implausible face
+(beyond IDENTIKIT_MAX_MAHALANOBIS) would meet them — it drops the request it
+misses most and solves the rest exactly, and compares that with the paper's
+fallback, the database face that meets the most requests. Either way a face
+comes back, with the requests it could not meet and by how much.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..calibration.rigid import RigidPart, rigid_consistent
+from ..constants import (IDENTIKIT_FD_STEP, IDENTIKIT_MAX_ITERATIONS, IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE,
+                         IDENTIKIT_SOFT_WEIGHT, IDENTIKIT_Z_LIMIT)
+from ..errors import StudioError
+from ..generic.feature_points import FeaturePointSet
+from ..population.database import FaceDatabase
+from ..population.measures import MeasureSet
+from ..population.pca import FDPModel
+from .identikit_rules import Descriptor, IdentikitRules
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class IdentikitRequest:
+    """What a user asked for.
+
+    Attributes
+    ----------
+    values : dict of str to float
+        Slider measures and their wanted values, in the measures' units.
+    categories : dict of str to str
+        Descriptor name to choice name.
+    """
+
+    values: dict = field(default_factory=dict)
+    categories: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Unmet:
+    """A request the face does not meet."""
+
+    name: str
+    wanted: str
+    got: str
+    off_by: float  #: for sliders: |got - wanted| in the measure's unit; for categories: 1
+    unit: str
+
+    def __str__(self) -> str:
+        if self.unit == "category":
+            return f"{self.name}: wanted {self.wanted}, got {self.got}"
+        return f"{self.name}: wanted {self.wanted}, got {self.got} (off by {self.off_by:.2f} {self.unit})"
+
+
+@dataclass(frozen=True)
+class IdentikitResult:
+    """An identikit face.
+
+    Attributes
+    ----------
+    points : (84, 3) float
+        The FDP set, millimetres.
+    z : (t,) float
+        Its standardised PCA scores.
+    mahalanobis : float
+    unmet : tuple of Unmet
+        Empty when every request is met.
+    source : str
+        "solver", "softened solver" or "database face N".
+    """
+
+    points: np.ndarray
+    z: np.ndarray
+    mahalanobis: float
+    unmet: tuple[Unmet, ...]
+    source: str
+
+    @property
+    def ok(self) -> bool:
+        return not self.unmet
+
+
+class IdentikitSpace:
+    """The population statistics the identikit works in (built once per studio).
+
+    Parameters
+    ----------
+    model : FDPModel
+    database : FaceDatabase
+    rules : IdentikitRules
+    measures : MeasureSet
+    parts, fdps, generic
+        For the rigid fix of teeth, tongue and pupils (as random faces get).
+    """
+
+    def __init__(self, model: FDPModel, database: FaceDatabase, rules: IdentikitRules, measures: MeasureSet,
+                 parts: tuple[RigidPart, ...], fdps: FeaturePointSet, generic: np.ndarray):
+        self.model, self.rules, self.measures = model, rules, measures
+        self._parts, self._fdps, self._generic = parts, fdps, generic
+        self._basis = (model.components * model.sigma[:, None]).T  # (252, t): z -> flat offset
+        self._mean = model.mean.reshape(-1)
+        names = list(measures.names)
+        self._column = {n: names.index(n) for n in rules.slider_names}
+        values = database.measures
+        self.low = {n: float(values[:, self._column[n]].min()) for n in rules.slider_names}
+        self.high = {n: float(values[:, self._column[n]].max()) for n in rules.slider_names}
+        self._sorted = {n: np.sort(values[:, self._column[n]]) for n in rules.slider_names}
+        self._measure_fn = {m.name: m.formula.evaluate for m in measures.measures}
+        ratio_values = {r.name: r.formula.evaluate(database.fdps) for r in rules.ratios}
+        self.ratio_mean = {k: float(v.mean()) for k, v in ratio_values.items()}
+        self.ratio_sd = {k: float(v.std(ddof=1)) for k, v in ratio_values.items()}
+        self.database_points = database.fdps
+        self.database_z = (model.project(database.fdps) / model.sigma)
+        self.database_mahalanobis = np.linalg.norm(self.database_z, axis=1)
+        self.database_labels = {d.name: self.classify(database.fdps, d) for d in rules.descriptors}
+
+    # --- population scales --------------------------------------------------
+    def range(self, name: str) -> float:
+        """Slider range (database max - min), in the measure's unit."""
+        return self.high[name] - self.low[name]
+
+    def position(self, name: str, value: float) -> float:
+        """Slider position (0..100 %) of a measure value."""
+        return 100.0 * (value - self.low[name]) / self.range(name)
+
+    def value_at(self, name: str, position: float) -> float:
+        """Measure value at a slider position (0..100 %)."""
+        return self.low[name] + self.range(name) * position / 100.0
+
+    def percentile(self, name: str, value: float) -> float:
+        """Share of the database below a value, in %."""
+        s = self._sorted[name]
+        return 100.0 * float(np.searchsorted(s, value, side="left") + np.searchsorted(s, value, side="right")) / (2 * len(s))
+
+    # --- evaluation -----------------------------------------------------------
+    def points_of(self, z: np.ndarray) -> np.ndarray:
+        """FDP sets of standardised scores: (t,) -> (84, 3) or (n, t) -> (n, 84, 3)."""
+        z = np.asarray(z, dtype=np.float64)
+        flat = self._mean + z @ self._basis.T
+        return flat.reshape(z.shape[:-1] + (-1, 3))
+
+    def finish(self, z: np.ndarray) -> np.ndarray:
+        """The final FDP set of scores: rigid parts made rigid copies of the generic face's."""
+        return rigid_consistent(self.points_of(z)[None], self._parts, self._fdps, self._generic)[0]
+
+    def measure(self, points: np.ndarray, name: str) -> np.ndarray:
+        return self._measure_fn[name](points)
+
+    def features(self, points: np.ndarray, descriptor: Descriptor) -> np.ndarray:
+        """Standardised ratios of a descriptor: (..., k)."""
+        cols = []
+        for f in descriptor.features:
+            r = self.rules.ratio(f)
+            cols.append((r.formula.evaluate(points) - self.ratio_mean[f]) / self.ratio_sd[f])
+        return np.stack(np.broadcast_arrays(*cols), axis=-1)
+
+    def classify(self, points: np.ndarray, descriptor: Descriptor) -> np.ndarray:
+        """Choice index per FDP set (nearest prototype): (n,) int, or int for one set."""
+        f = self.features(points, descriptor)
+        d2 = ((f[..., None, :] - descriptor.prototypes) ** 2).sum(axis=-1)
+        return d2.argmin(axis=-1)
+
+    def label(self, points: np.ndarray, name: str) -> str:
+        d = self.rules.descriptor(name)
+        return d.choices[int(self.classify(points, d))].name
+
+
+def _residuals(space: IdentikitSpace, request: IdentikitRequest):
+    """Equality and inequality residual functions of z, batched over (n, t)."""
+    names = list(request.values)
+    targets = np.array([request.values[n] for n in names])
+    scales = np.array([space.range(n) for n in names])
+    wanted = [(space.rules.descriptor(d), c) for d, c in request.categories.items()]
+
+    def eq(z):
+        p = space.points_of(z)
+        if not names:
+            return np.zeros(z.shape[:-1] + (0,))
+        got = np.stack([np.broadcast_to(space.measure(p, n), z.shape[:-1]) for n in names], axis=-1)
+        return (got - targets) / scales
+
+    def ineq(z):
+        p = space.points_of(z)
+        out = []
+        for d, choice in wanted:
+            k = d.choice_names.index(choice)
+            f = space.features(p, d)
+            d2 = ((f[..., None, :] - d.prototypes) ** 2).sum(axis=-1)
+            others = np.delete(d2, k, axis=-1)
+            out.append(others - d2[..., k:k + 1] - d.margin)
+        return np.concatenate(out, axis=-1) if out else np.zeros(z.shape[:-1] + (0,))
+
+    return eq, ineq
+
+
+def _jacobian(fn, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Value (m,) and forward-difference Jacobian (m, t) of a batched function."""
+    t = len(z)
+    batch = np.vstack([z, z + IDENTIKIT_FD_STEP * np.eye(t)])
+    values = fn(batch)
+    return values[0], (values[1:] - values[0]).T / IDENTIKIT_FD_STEP
+
+
+def _assess(space: IdentikitSpace, request: IdentikitRequest, points: np.ndarray) -> tuple[Unmet, ...]:
+    unmet = []
+    for name, target in request.values.items():
+        got = float(space.measure(points, name))
+        unit = space.rules.slider(name).unit
+        if abs(got - target) > IDENTIKIT_SLIDER_TOLERANCE * space.range(name):
+            unmet.append(Unmet(name, f"{target:.2f} {unit}", f"{got:.2f} {unit}", abs(got - target), unit))
+    for name, choice in request.categories.items():
+        got = space.label(points, name)
+        if got != choice:
+            unmet.append(Unmet(name, choice, got, 1.0, "category"))
+    return tuple(unmet)
+
+
+def _hard_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray | None:
+    """min |z|^2 subject to the request, |z_i| <= limit and |z| <= the Mahalanobis cap."""
+    t = space.model.n_components
+    eq, ineq = _residuals(space, request)
+    cap = IDENTIKIT_MAX_MAHALANOBIS ** 2
+    constraints = [{"type": "ineq", "fun": lambda z: np.array([cap - z @ z]), "jac": lambda z: -2.0 * z[None]}]
+    if request.values:
+        constraints.append({"type": "eq", "fun": lambda z: eq(z[None])[0], "jac": lambda z: _jacobian(eq, z)[1]})
+    if request.categories:
+        constraints.append({"type": "ineq", "fun": lambda z: ineq(z[None])[0],
+                            "jac": lambda z: _jacobian(ineq, z)[1]})
+    try:
+        res = minimize(lambda z: 0.5 * z @ z, np.zeros(t), jac=lambda z: z, method="SLSQP",
+                       bounds=[(-IDENTIKIT_Z_LIMIT, IDENTIKIT_Z_LIMIT)] * t, constraints=constraints,
+                       options={"maxiter": IDENTIKIT_MAX_ITERATIONS, "ftol": 1e-10})
+    except (ValueError, np.linalg.LinAlgError) as exc:  # a singular step: treat as not solved
+        log.info("identikit: constrained solve failed (%s)", exc)
+        return None
+    return res.x if np.isfinite(res.x).all() else None
+
+
+def _soft_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray:
+    """min |z|^2 / 2 + w |misses|^2 within the bounds and the Mahalanobis cap."""
+    t = space.model.n_components
+    eq, ineq = _residuals(space, request)
+    w = IDENTIKIT_SOFT_WEIGHT
+
+    def soft(z):
+        e = eq(z[None])[0]
+        i = np.minimum(ineq(z[None])[0], 0.0)
+        return 0.5 * z @ z + w * (e @ e + i @ i)
+
+    def soft_grad(z):
+        e, je = _jacobian(eq, z)
+        i, ji = _jacobian(ineq, z)
+        i = np.minimum(i, 0.0)
+        return z + 2 * w * (je.T @ e + ji.T @ i)
+
+    res = minimize(soft, np.zeros(t), jac=soft_grad, method="L-BFGS-B",
+                   bounds=[(-IDENTIKIT_Z_LIMIT, IDENTIKIT_Z_LIMIT)] * t, options={"maxiter": 200})
+    z = res.x
+    norm = np.linalg.norm(z)
+    return z * (IDENTIKIT_MAX_MAHALANOBIS / norm) if norm > IDENTIKIT_MAX_MAHALANOBIS else z
+
+
+def _misses(space: IdentikitSpace, request: IdentikitRequest, z: np.ndarray) -> dict[str, float]:
+    """Each request's miss at z, scaled (sliders: fraction of the range; categories: the margin deficit)."""
+    eq, ineq = _residuals(space, request)
+    out = dict(zip(request.values, np.abs(eq(z[None])[0])))
+    if request.categories:
+        i = ineq(z[None])[0]
+        k = 0
+        for name in request.categories:
+            n = len(space.rules.descriptor(name).choices) - 1
+            out[name] = float(max(-i[k:k + n].min(), 0.0))
+            k += n
+    return out
+
+
+def _without(request: IdentikitRequest, name: str) -> IdentikitRequest:
+    return IdentikitRequest({k: v for k, v in request.values.items() if k != name},
+                            {k: v for k, v in request.categories.items() if k != name})
+
+
+def solve_identikit(space: IdentikitSpace, request: IdentikitRequest) -> IdentikitResult:
+    """The most plausible face meeting a request (see the module docstring).
+
+    Parameters
+    ----------
+    space : IdentikitSpace
+    request : IdentikitRequest
+        Already validated (:func:`check_request`).
+
+    Returns
+    -------
+    IdentikitResult
+    """
+    t = space.model.n_components
+    if not request.values and not request.categories:
+        z = np.zeros(t)
+        return IdentikitResult(space.finish(z), z, 0.0, (), "solver")
+    z = _hard_solve(space, request)
+    if z is not None:
+        points = space.finish(z)
+        if not _assess(space, request, points):
+            return IdentikitResult(points, z, float(np.linalg.norm(z)), (), "solver")
+    # The requests conflict (with each other or with what a plausible face can
+    # be). Drop the request the softened solve misses most and solve the rest
+    # exactly, until they can be met; and, as the paper does, consider the
+    # database face that meets the most. The one meeting more requests wins.
+    candidates = []
+    names = list(request.values) + list(request.categories)
+    # one request too many? try leaving out each in turn (most plausible wins)
+    for name in names if len(names) > 1 else ():
+        kept = _without(request, name)
+        z = _hard_solve(space, kept)
+        if z is not None:
+            points = space.finish(z)
+            if not _assess(space, kept, points):
+                candidates.append((z, points, f"solver, without {name}"))
+    if candidates:
+        names = []  # skip the greedy search below
+    kept = request if names else IdentikitRequest()
+    while kept.values or kept.categories:
+        soft = _soft_solve(space, kept)
+        misses = _misses(space, kept, soft)
+        kept = _without(kept, max(misses, key=misses.get))
+        z = _hard_solve(space, kept) if (kept.values or kept.categories) else np.zeros(t)
+        if z is not None:
+            points = space.finish(z)
+            if not _assess(space, kept, points):
+                candidates.append((z, points, "solver, " + str(len(request.values) + len(request.categories)
+                                                               - len(kept.values) - len(kept.categories))
+                                   + " request(s) dropped"))
+                break
+    soft = _soft_solve(space, request)
+    candidates.append((soft, space.finish(soft), "softened solver"))
+    best = _database_fallback(space, request)
+    candidates.append((space.database_z[best], space.database_points[best], f"database face {best}"))
+    scored = []
+    for z, points, source in candidates:
+        unmet = _assess(space, request, points)
+        scored.append((len(unmet), sum(_misses(space, request, z).values()), source, z, points, unmet))
+    scored.sort(key=lambda s: (s[0], s[1]))
+    _, _, source, z, points, unmet = scored[0]
+    return IdentikitResult(points, z, float(np.linalg.norm(z)), unmet, source)
+
+
+def _database_fallback(space: IdentikitSpace, request: IdentikitRequest) -> int:
+    """Index of the database face meeting the most requests (ties: the nearest)."""
+    p = space.database_points
+    n = len(p)
+    met = np.zeros(n)
+    miss = np.zeros(n)
+    for name, target in request.values.items():
+        off = np.abs(space.measure(p, name) - target) / space.range(name)
+        met += off <= IDENTIKIT_SLIDER_TOLERANCE
+        miss += off ** 2
+    for name, choice in request.categories.items():
+        d = space.rules.descriptor(name)
+        ok = space.database_labels[name] == d.choice_names.index(choice)
+        met += ok
+        miss += ~ok
+    return int(np.lexsort((space.database_mahalanobis, miss, -met))[0])
+
+
+def check_request(space: IdentikitSpace, values: dict | None = None, positions: dict | None = None,
+                  categories: dict | None = None) -> IdentikitRequest:
+    """Validate requests from the API, the CLI or the app.
+
+    Parameters
+    ----------
+    values : dict of str to float, optional
+        Slider measures in their units; must lie within the population's range.
+    positions : dict of str to float, optional
+        Slider positions, 0..100 (% of the population's range).
+    categories : dict of str to str, optional
+
+    Raises
+    ------
+    StudioError
+        Naming the slider or descriptor and what is allowed.
+    """
+    rules = space.rules
+    out: dict[str, float] = {}
+    for source, given in (("value", values or {}), ("position", positions or {})):
+        for name, raw in given.items():
+            if name not in rules.slider_names:
+                raise StudioError(f"unknown slider {name!r}; sliders: {', '.join(rules.slider_names)}")
+            if name in out:
+                raise StudioError(f"slider {name} is set twice")
+            unit = rules.slider(name).unit
+            try:
+                x = float(raw)
+            except (TypeError, ValueError):
+                raise StudioError(f"{name} = {raw!r} is not a number") from None
+            if not np.isfinite(x):
+                raise StudioError(f"{name} = {raw!r} is not a finite number")
+            if source == "position":
+                if not 0.0 <= x <= 100.0:
+                    raise StudioError(f"{name} = {x:g} %: slider positions are 0..100 %")
+                out[name] = space.value_at(name, x)
+            else:
+                lo, hi = space.low[name], space.high[name]
+                if not lo <= x <= hi:
+                    raise StudioError(f"{name} = {x:g} {unit} is outside the population's range "
+                                      f"{lo:.1f}..{hi:.1f} {unit}")
+                out[name] = x
+    cats: dict[str, str] = {}
+    for name, choice in (categories or {}).items():
+        names = [d.name for d in rules.descriptors]
+        if name not in names:
+            raise StudioError(f"unknown descriptor {name!r}; descriptors: {', '.join(names)}")
+        d = rules.descriptor(name)
+        if choice not in d.choice_names:
+            raise StudioError(f"{name} = {choice!r}: choose from {', '.join(d.choice_names)}")
+        cats[name] = str(choice)
+    return IdentikitRequest(values=out, categories=cats)
