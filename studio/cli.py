@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
 
+    p = sub.add_parser("app", help="serve the studio app (Streamlit) in the browser")
+    p.add_argument("--port", type=_positive_int, default=8501, help="TCP port (default 8501)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
+    p.add_argument("--browser", action="store_true", help="open a browser tab")
+
     p = sub.add_parser("calibrate", help="calibrate the generic face to an FDP file")
     p.add_argument("fdp_file", help="an FDP file (.fdp.json)")
     p.add_argument("--out", required=True, help="output folder")
@@ -149,6 +154,12 @@ def _progress_bar_frames(total: int):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.command == "app":
+        from .app.launch import app_command, run_app
+
+        app_command(args.port, args.host)  # validate before starting anything
+        print(f"face-studio app: http://{args.host}:{args.port}/ (Ctrl+C stops it)")
+        return run_app(args.port, args.host, args.browser)
     from .studio import Studio
 
     studio = Studio()

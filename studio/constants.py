@@ -93,9 +93,11 @@ IDENTIKIT_Z_LIMIT = 4.0
 #: The identikit never returns a face farther than this from the mean face
 #: (Mahalanobis distance in the FDP model; the database's largest is about 8.1,
 #: its 99th percentile 7.3): beyond, requests are reported unmet instead.
-#: Faces at 11 still look human (checked by eye); at 17 the teeth came
-#: through the cheeks.
-IDENTIKIT_MAX_MAHALANOBIS = 11.0
+#: Faces at 11 still looked human (checked by eye; at 17 the teeth came
+#: through the cheeks), but extreme slider mixes near 11 left folded
+#: triangles after calibration more often and slowed it: 9 keeps the
+#: identikit just beyond the real population.
+IDENTIKIT_MAX_MAHALANOBIS = 9.0
 #: Iteration limit of one constrained (SLSQP) solve.
 IDENTIKIT_MAX_ITERATIONS = 60
 #: Finite-difference step of the constraint Jacobians, in z units.

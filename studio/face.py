@@ -94,11 +94,13 @@ class Face:
         """Plausibility: Mahalanobis distance from the mean face in the FDP model."""
         return float(self.studio.model.mahalanobis(self.fdps))
 
-    def render(self, view: str = "front", size: int = 512) -> Image.Image:
-        """A rendered picture of the calibrated face (cached per view and size)."""
-        key = (view, size)
+    def render(self, view: str = "front", size: int = 512, antialias: bool = True) -> Image.Image:
+        """A rendered picture of the calibrated face (cached per view, size and antialiasing;
+        without it, about half the time with jagged silhouettes: for live previews)."""
+        key = (view, size, bool(antialias))
         if key not in self._renders:
-            self._renders[key] = Image.fromarray(self.render_vertices(self.vertices, view, size))
+            self._renders[key] = Image.fromarray(self.render_vertices(self.vertices, view, size,
+                                                                      antialias=bool(antialias)))
         return self._renders[key]
 
     def render_vertices(self, vertices: np.ndarray, view: str = "front", size: int = 512, **kwargs) -> np.ndarray:
@@ -108,7 +110,7 @@ class Face:
                                            brow_thickness=a.eyebrow_thickness, **kwargs).color
 
     @cached_property
-    def _renders(self) -> dict[tuple[str, int], Image.Image]:
+    def _renders(self) -> dict[tuple[str, int, bool], Image.Image]:
         return {}
 
     def panel(self, size: int = 512) -> Image.Image:

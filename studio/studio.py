@@ -191,9 +191,9 @@ class Studio:
         space, rules = self.identikit_space, self.identikit_rules
         lines = ["sliders (NAME=P% of the population's range, or NAME=VALUE in the unit):"]
         for s in rules.sliders:
-            median = float(np.median(space._sorted[s.measure]))
-            lines.append(f"  {s.measure:<18} {s.label:<18} {space.low[s.measure]:7.1f} .. {space.high[s.measure]:7.1f}"
-                         f" {s.unit}  (median {median:.1f})")
+            lo, hi = space.shown_range(s.measure)
+            lines.append(f"  {s.measure:<18} {s.label:<18} {lo:7.1f} .. {hi:7.1f}"
+                         f" {s.unit}  (median {space.quantile(s.measure, 50):.1f})")
         for d in rules.descriptors:
             counts = np.bincount(space.database_labels[d.name], minlength=len(d.choices))
             lines.append(f"{d.name} ({d.label}): " + ", ".join(

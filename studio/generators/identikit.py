@@ -133,6 +133,10 @@ class IdentikitSpace:
         """Slider range (database max - min), in the measure's unit."""
         return self.high[name] - self.low[name]
 
+    def shown_range(self, name: str) -> tuple[float, float]:
+        """The range rounded inward to 0.1 unit, so that both shown ends are accepted."""
+        return np.ceil(self.low[name] * 10) / 10, np.floor(self.high[name] * 10) / 10
+
     def position(self, name: str, value: float) -> float:
         """Slider position (0..100 %) of a measure value."""
         return 100.0 * (value - self.low[name]) / self.range(name)
@@ -145,6 +149,10 @@ class IdentikitSpace:
         """Share of the database below a value, in %."""
         s = self._sorted[name]
         return 100.0 * float(np.searchsorted(s, value, side="left") + np.searchsorted(s, value, side="right")) / (2 * len(s))
+
+    def quantile(self, name: str, q: float) -> float:
+        """Measure value below which ``q`` % of the database lies."""
+        return float(np.percentile(self._sorted[name], q))
 
     # --- evaluation -----------------------------------------------------------
     def points_of(self, z: np.ndarray) -> np.ndarray:
@@ -401,6 +409,8 @@ def check_request(space: IdentikitSpace, values: dict | None = None, positions: 
             if name in out:
                 raise StudioError(f"slider {name} is set twice")
             unit = rules.slider(name).unit
+            if isinstance(raw, bool):  # float(True) would silently ask for 1
+                raise StudioError(f"{name} = {raw!r} is not a number")
             try:
                 x = float(raw)
             except (TypeError, ValueError):
@@ -414,8 +424,9 @@ def check_request(space: IdentikitSpace, values: dict | None = None, positions: 
             else:
                 lo, hi = space.low[name], space.high[name]
                 if not lo <= x <= hi:
+                    shown_lo, shown_hi = space.shown_range(name)
                     raise StudioError(f"{name} = {x:g} {unit} is outside the population's range "
-                                      f"{lo:.1f}..{hi:.1f} {unit}")
+                                      f"{shown_lo:.1f}..{shown_hi:.1f} {unit}")
                 out[name] = x
     cats: dict[str, str] = {}
     for name, choice in (categories or {}).items():

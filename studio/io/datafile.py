@@ -83,6 +83,8 @@ def load_versioned_toml(path: str | Path) -> dict[str, Any]:
 
 def require(table: dict[str, Any], key: str, kind: type | tuple[type, ...], where: str) -> Any:
     """Fetch ``table[key]`` and check its type, naming ``where`` in the error."""
+    if not isinstance(table, dict):
+        raise DataFileError(f"{where}: expected a table of settings, not {type(table).__name__} {table!r:.40}")
     if key not in table:
         raise DataFileError(f"{where}: missing '{key}'")
     value = table[key]

@@ -100,12 +100,17 @@ def fdp_document(points: np.ndarray, generator: dict | None = None, measures: di
     return doc
 
 
+def fdp_bytes(points: np.ndarray, generator: dict | None = None, measures: dict | None = None,
+              appearance: "Appearance | None" = None) -> bytes:
+    """The FDP file's bytes (deterministic for the same input)."""
+    doc = fdp_document(points, generator, measures, appearance)
+    return (json.dumps(doc, indent=2, ensure_ascii=False) + "\n").encode("utf-8")
+
+
 def write_fdp_file(path: str | Path, points: np.ndarray, generator: dict | None = None,
                    measures: dict | None = None, appearance: "Appearance | None" = None) -> Path:
     """Write an FDP file atomically (deterministic bytes for the same input)."""
-    doc = fdp_document(points, generator, measures, appearance)
-    text = json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
-    return write_bytes_atomic(path, text.encode("utf-8"))
+    return write_bytes_atomic(path, fdp_bytes(points, generator, measures, appearance))
 
 
 def parse_fdp_document(doc, where: str = "FDP file") -> FDPFile:
@@ -159,19 +164,34 @@ def read_fdp_file(path: str | Path) -> FDPFile:
         One line naming the file and the problem.
     """
     path = Path(path)
-    text = read_text(path, "FDP file", max_bytes=MAX_BYTES)
+    return parse_fdp_text(read_text(path, "FDP file", max_bytes=MAX_BYTES), path.name)
+
+
+def parse_fdp_bytes(data: bytes, where: str = "FDP file") -> FDPFile:
+    """Read and validate an FDP file's bytes (e.g. an upload); errors as :func:`read_fdp_file`."""
+    if len(data) > MAX_BYTES:
+        raise DataFileError(f"{where}: {len(data)} bytes is far too large for a FDP file")
+    try:
+        text = bytes(data).decode("utf-8")
+    except UnicodeDecodeError:
+        raise DataFileError(f"{where}: not UTF-8 text (a FDP file is text)") from None
+    return parse_fdp_text(text, where)
+
+
+def parse_fdp_text(text: str, where: str = "FDP file") -> FDPFile:
+    """Parse and validate an FDP file's text."""
     if not text.strip():
-        raise DataFileError(f"{path.name}: empty file")
+        raise DataFileError(f"{where}: empty file")
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:
-        raise DataFileError(f"{path.name}: malformed or truncated JSON ({exc.msg} at line {exc.lineno}, "
+        raise DataFileError(f"{where}: malformed or truncated JSON ({exc.msg} at line {exc.lineno}, "
                             f"column {exc.colno})") from None
     except ValueError as exc:
-        raise DataFileError(f"{path.name}: {exc}") from None
+        raise DataFileError(f"{where}: {exc}") from None
     except RecursionError:
-        raise DataFileError(f"{path.name}: JSON nested too deeply") from None
-    return parse_fdp_document(doc, path.name)
+        raise DataFileError(f"{where}: JSON nested too deeply") from None
+    return parse_fdp_document(doc, where)
 
 
 def _reject_constant(name: str):

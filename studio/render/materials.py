@@ -234,6 +234,12 @@ def srgb_to_linear(c) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+def linear_to_srgb(c) -> np.ndarray:
+    """Linear light (0..1) back to sRGB colour values: the inverse of :func:`srgb_to_linear`."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
 def sphere_centre(points: np.ndarray) -> np.ndarray:
     """Centre of the least-squares sphere through points: (3,)."""
     a = np.c_[2 * points, np.ones(len(points))]

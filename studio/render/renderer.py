@@ -21,7 +21,7 @@ import scipy.sparse as sp
 from ..errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from .materials import MaterialStyle, load_materials, srgb_to_linear
+from .materials import MaterialStyle, linear_to_srgb, load_materials, srgb_to_linear
 from .painting import vertex_colors
 
 log = logging.getLogger(__name__)
@@ -231,6 +231,35 @@ class FaceRenderer:
         job = self._worker().submit(self._render_here, vertices, view, int(size), skin_color, iris_color, only,
                                     cut_above_y, bool(antialias), float(brow_thickness))
         return job.result()
+
+    def surface(self, vertices: np.ndarray, skin_color=None, iris_color=None,
+                brow_thickness: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the renderer draws, as plain arrays (for a viewer elsewhere, e.g. WebGL).
+
+        No OpenGL is involved: any thread may call this.
+
+        Parameters
+        ----------
+        vertices : (V, 3) float
+        skin_color, iris_color, brow_thickness
+            As for :meth:`render`.
+
+        Returns
+        -------
+        triangles : (T, 3) uint32
+            The rendered triangles (hidden helper parts left out).
+        normals : (V, 3) float32
+            Unit vertex normals.
+        colors : (V, 3) uint8
+            Painted sRGB vertex colours.
+        """
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != (self._mesh.n_vertices, 3) or not np.isfinite(vertices).all():
+            raise StudioError(f"vertices must be finite with shape ({self._mesh.n_vertices}, 3)")
+        g = self._geometry
+        linear = g.colors(skin_color, iris_color, brow_thickness)[:, :3]
+        colors = np.rint(linear_to_srgb(linear) * 255).astype(np.uint8)
+        return g.triangles.astype(np.uint32), g.vertex_normals(vertices).astype(np.float32), colors
 
     # --- worker thread only -------------------------------------------------
     def _renderer(self, width: int, height: int, antialias: bool):

@@ -1,0 +1,105 @@
+"""What the app's pages share: one :class:`~studio.studio.Studio` per server
+process, the current face of each browser session, and cached results.
+
+Rendering always goes through the studio's renderer, which owns one worker
+thread (see ``studio/render/renderer.py``): Streamlit runs every session and
+rerun in a thread of its own, and an OpenGL context must stay on one thread.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from dataclasses import dataclass
+
+import streamlit as st
+
+from ..errors import StudioError
+from ..face import Face
+from ..io.fdp_file import fdp_bytes, parse_fdp_bytes
+from ..io.mesh_export import glb_bytes, mtl_text, obj_text, ply_bytes
+from ..render.materials import Appearance
+from ..studio import Studio
+
+#: the session key of the face the Export page writes
+CURRENT = "current_face"
+
+
+@st.cache_resource(show_spinner="Loading the face population (once per server)…")
+def studio() -> Studio:
+    """The server's studio, with the identikit statistics built."""
+    s = Studio()
+    s.identikit_space  # noqa: B018 - build the statistics before the first request
+    return s
+
+
+@st.cache_resource(max_entries=256, show_spinner=False)
+def identikit_face(positions: tuple, categories: tuple, appearance: Appearance) -> Face:
+    """An identikit face for a request (shared by sessions; a face is immutable)."""
+    return studio().identikit(positions=dict(positions), categories=dict(categories), appearance=appearance)
+
+
+@st.cache_resource(max_entries=16, show_spinner=False)
+def random_crowd(seed: int, sigma: float, count: int) -> list[Face]:
+    return studio().random_faces(count, seed=seed, sigma=sigma)
+
+
+def current_face() -> Face | None:
+    return st.session_state.get(CURRENT)
+
+
+def set_current(face: Face) -> None:
+    st.session_state[CURRENT] = face
+
+
+def describe(face: Face) -> str:
+    """One line on where a face came from."""
+    g = face.generator
+    kind = g.get("name", "face")
+    if kind == "random":
+        return f"random face {g.get('index')} of seed {g.get('seed')} (±{g.get('sigma'):g} SD)"
+    if kind == "identikit":
+        n = len(g.get("requests", {}).get("values", {})) + len(g.get("requests", {}).get("categories", {}))
+        unmet = len(g.get("unmet", []))
+        return f"identikit face from {n} request(s)" + (f", {unmet} unmet" if unmet else "")
+    return f"{kind} face"
+
+
+def check_name(name: str) -> str:
+    """A file name stem from the user (letters, digits, - and _ only)."""
+    name = name.strip()
+    if not name or len(name) > 64 or not all(c.isalnum() or c in "-_" for c in name):
+        raise StudioError("file name: use 1 to 64 letters, digits, '-' or '_'")
+    return name
+
+
+@dataclass(frozen=True)
+class Downloads:
+    """A face's files, as bytes, for the Export page."""
+
+    fdp: bytes
+    obj_zip: bytes
+    glb: bytes
+    ply: bytes
+    png: bytes
+
+
+def downloads(face: Face, name: str) -> Downloads:
+    """The face's FDP file, OBJ+MTL (zipped), GLB, PLY and PNG picture."""
+    mesh = face.studio.mesh
+    fdp = fdp_bytes(face.fdps, face.generator, face.measures, face.appearance)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(f"{name}.obj", obj_text(face.vertices, mesh, f"{name}.mtl"))
+        z.writestr(f"{name}.mtl", mtl_text(face.appearance))
+    png = io.BytesIO()
+    face.panel(512).save(png, format="PNG")
+    return Downloads(fdp, buf.getvalue(), glb_bytes(face.vertices, mesh, face.appearance),
+                     ply_bytes(face.vertices, mesh, face.appearance), png.getvalue())
+
+
+def face_from_upload(data: bytes, file_name: str) -> Face:
+    """A face from an uploaded FDP file; StudioError names what is wrong."""
+    parsed = parse_fdp_bytes(data, where=file_name)
+    stem = "".join(c for c in file_name.split(".")[0] if c.isalnum() or c in "-_")[:64] or "face"
+    return studio().face_from_fdps(parsed.points, parsed.generator, name=stem, appearance=parsed.appearance)

@@ -1,0 +1,73 @@
+"""The interactive 3D view: a Streamlit component whose page and WebGL code
+live in ``frontend/`` and are served by Streamlit itself (offline, no CDN).
+
+The Python side turns a :class:`~studio.face.Face` into byte arrays
+(:func:`mesh_payload`); the browser side (``frontend/viewer.js``) draws them
+and keeps its camera when a new mesh arrives.
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import StudioError
+
+FRONTEND = Path(__file__).parent / "frontend"
+_revisions = itertools.count()
+
+
+def mesh_payload(face, vertices: np.ndarray | None = None) -> dict:
+    """The component's arguments for a face.
+
+    Parameters
+    ----------
+    face : Face
+    vertices : (V, 3) float, optional
+        A pose of the face (default: its calibrated rest mesh).
+
+    Returns
+    -------
+    dict
+        ``positions``, ``normals`` (float32 bytes), ``colors`` (uint8 sRGB
+        bytes), ``triangles`` (uint16 bytes), ``topology``, ``center``,
+        ``radius`` (mm) and ``revision``.
+    """
+    vertices = face.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
+    a = face.appearance
+    triangles, normals, colors = face.studio.renderer.surface(vertices, a.skin_color, a.iris_color,
+                                                              a.eyebrow_thickness)
+    if len(vertices) > np.iinfo(np.uint16).max:
+        raise StudioError("the 3D view takes meshes of up to 65535 vertices")
+    used = vertices[np.unique(triangles)]
+    lo, hi = used.min(axis=0), used.max(axis=0)
+    return {
+        "positions": vertices.astype(np.float32).tobytes(),
+        "normals": normals.tobytes(),
+        "colors": colors.tobytes(),
+        "triangles": triangles.astype(np.uint16).tobytes(),
+        # the triangles depend on the generic topology only
+        "topology": f"{len(vertices)}:{len(triangles)}",
+        "center": [float(x) for x in (lo + hi) / 2],
+        "radius": float(0.5 * np.max(hi - lo)),
+        "revision": next(_revisions),
+    }
+
+
+def face_viewer(face, key: str, height: int = 440, vertices: np.ndarray | None = None) -> None:
+    """Show a face in the interactive 3D view (call from a Streamlit page)."""
+    _component()(key=key, default=None, height=height, **mesh_payload(face, vertices))
+
+
+def _component():
+    # Declared lazily: importing the studio must not need Streamlit's runtime.
+    global _declared
+    try:
+        return _declared
+    except NameError:
+        import streamlit.components.v1 as components
+
+        _declared = components.declare_component("face_viewer", path=str(FRONTEND))
+        return _declared

@@ -1,0 +1,35 @@
+"""The app's pages, in menu order. A new page is a module here with a
+``page()`` function, and one line in :data:`PAGES`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from . import export, identikit, random_faces
+
+
+@dataclass(frozen=True)
+class PageSpec:
+    title: str
+    url_path: str  #: the page's address: http://host:port/<url_path> (the first page: /)
+    icon: str
+    run: Callable[[], None]
+
+    def show(self) -> None:
+        """Run the page; a user's bad input becomes a message on it, never a traceback."""
+        import streamlit as st
+
+        from ...errors import StudioError
+
+        try:
+            self.run()
+        except StudioError as exc:
+            st.error(str(exc))
+
+
+PAGES: tuple[PageSpec, ...] = (
+    PageSpec("Random", "random", ":material/casino:", random_faces.page),
+    PageSpec("Identikit", "identikit", ":material/tune:", identikit.page),
+    PageSpec("Export", "export", ":material/download:", export.page),
+)

@@ -1,0 +1,62 @@
+"""Export page: download the current face (FDP file, OBJ, GLB, PLY, PNG) or
+load a face from an FDP file."""
+
+from __future__ import annotations
+
+import hashlib
+
+import streamlit as st
+
+from ...errors import StudioError
+from .. import state
+from ..widgets import face_preview
+
+
+@st.cache_resource(max_entries=32, show_spinner="Writing the files…")
+def _files(_face, fingerprint: str, name: str) -> state.Downloads:
+    return state.downloads(_face, name)
+
+
+def _fingerprint(face) -> str:
+    """What the files depend on (the face object itself is not hashed by Streamlit)."""
+    h = hashlib.sha256(face.fdps.tobytes())
+    h.update(repr((face.appearance, sorted(map(str, face.generator.items())))).encode())
+    return h.hexdigest()
+
+
+def page() -> None:
+    st.title("Export")
+    upload = st.file_uploader("Load a face from an FDP file (.fdp.json)", type=["json"], key="exp_upload")
+    if upload is not None:
+        token = (upload.name, upload.size, upload.file_id)
+        if st.session_state.get("exp_loaded") != token:
+            st.session_state["exp_loaded"] = token
+            try:
+                state.set_current(state.face_from_upload(upload.getvalue(), upload.name))
+            except StudioError as exc:
+                st.session_state["exp_loaded"] = None
+                st.error(str(exc))
+    face = state.current_face()
+    if face is None:
+        st.info("No face yet: make one on the Random or Identikit page, or load an FDP file.")
+        return
+    st.markdown(f"**{face.name}** — {state.describe(face)} · Mahalanobis distance {face.mahalanobis:.2f}")
+    try:
+        name = state.check_name(st.text_input("File name", face.name, key="exp_name", max_chars=64))
+    except StudioError as exc:
+        st.error(str(exc))
+        name = None
+    cols = st.columns(5)
+    files = _files(face, _fingerprint(face), name) if name else None
+    for col, (label, data, file_name, mime) in zip(cols, () if files is None else (
+            ("FDP file", files.fdp, f"{name}.fdp.json", "application/json"),
+            ("OBJ + MTL (zip)", files.obj_zip, f"{name}_obj.zip", "application/zip"),
+            ("GLB", files.glb, f"{name}.glb", "model/gltf-binary"),
+            ("PLY", files.ply, f"{name}.ply", "application/octet-stream"),
+            ("PNG", files.png, f"{name}.png", "image/png"))):
+        col.download_button(label, data, file_name=file_name, mime=mime, key=f"exp_{label}", width="stretch",
+                            on_click="ignore")
+    face_preview(face, key="export")
+    with st.expander("Measures"):
+        st.dataframe({"measure": list(face.measures), "value (mm)": [round(v, 2) for v in face.measures.values()]},
+                     hide_index=True)

@@ -1,0 +1,199 @@
+"""The studio app's page logic, with Streamlit's AppTest (no browser).
+
+The real-browser test is ``test_app_browser.py``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+from streamlit.testing.v1 import AppTest
+
+from studio.app import state
+from studio.app.launch import app_command
+from studio.app.viewer import mesh_payload
+from studio.errors import StudioError
+from studio.io.fdp_file import parse_fdp_bytes
+
+pytestmark = pytest.mark.render
+TIMEOUT = 180
+
+
+def _one_page():
+    # Runs as a Streamlit script: the page named in the session state.
+    import streamlit as st
+
+    from studio.app.views import PAGES
+
+    wanted = st.session_state.get("test_page", "random")
+    next(p for p in PAGES if p.url_path == wanted).show()
+
+
+def page_test(name: str) -> AppTest:
+    at = AppTest.from_function(_one_page, default_timeout=TIMEOUT)
+    at.session_state["test_page"] = name
+    return at.run()
+
+
+def current(at: AppTest):
+    return at.session_state[state.CURRENT]
+
+
+def test_main_script_runs_with_its_menu():
+    at = AppTest.from_file("../studio/app/main.py", default_timeout=TIMEOUT).run()
+    assert not at.exception
+    assert at.title[0].value == "Random faces"  # the first page is the default
+    assert any("Current face" in c.value for c in at.sidebar.caption)
+
+
+def test_random_page_follows_seed_and_choice():
+    at = page_test("random")
+    assert not at.exception and len(at.image) >= 3  # crowd sheet + two preview views
+    first = current(at)
+    assert first.generator["name"] == "random" and first.generator["seed"] == 0
+    at.number_input(key="rnd_seed").set_value(41).run()
+    at.selectbox(key="rnd_pick").set_value(3).run()
+    face = current(at)
+    assert (face.generator["seed"], face.generator["index"]) == (41, 3)
+    assert not np.allclose(face.fdps, first.fdps)
+    at.slider(key="rnd_sigma").set_value(0.5).run()
+    assert current(at).generator["sigma"] == 0.5
+    assert not at.exception
+
+
+def test_identikit_slider_becomes_a_request_others_follow(studio):
+    at = page_test("identikit")
+    assert not at.exception
+    space = studio.identikit_space
+    mean = current(at)
+    assert mean.mahalanobis == pytest.approx(0.0, abs=1e-3)
+    at.slider(key="ik_pos_nose_length").set_value(85.0).run()
+    face = current(at)
+    assert space.position("nose_length", face.measures["nose_length"]) == pytest.approx(85.0, abs=0.6)
+    assert at.session_state["ik_fixed"] == {"nose_length": 85.0}
+    # an untouched slider shows the new face's value, not the old one
+    follow = at.slider(key="ik_pos_face_length").value
+    assert follow == pytest.approx(space.position("face_length", face.measures["face_length"]), abs=0.26)
+    assert any("set by you" in c.value for c in at.caption)
+
+
+def test_identikit_shapes_and_look(studio):
+    at = page_test("identikit")
+    at.selectbox(key="ik_cat_face_shape").set_value("square").run()
+    at.selectbox(key="ik_cat_chin_shape").set_value("pointed").run()
+    face = current(at)
+    space = studio.identikit_space
+    assert space.label(face.fdps, "face_shape") == "square"
+    assert space.label(face.fdps, "chin_shape") == "pointed"
+    assert any("**square**" in m.value for m in at.markdown)
+    at.selectbox(key="ik_skin").set_value("deep").run()
+    assert dict(current(at).appearance.names)["skin_tone"] == "deep"
+    at.slider(key="ik_pos_eye_width").set_value(20.0).run()
+    at.button[0].click().run()  # clear all requests
+    assert at.selectbox(key="ik_cat_face_shape").value == "any"
+    assert at.session_state["ik_fixed"] == {}
+    assert current(at).mahalanobis == pytest.approx(0.0, abs=1e-3)
+    at.run()  # the cleared slider's old position is no new request
+    assert at.session_state["ik_fixed"] == {}
+
+
+def test_identikit_values_the_page_set_are_no_requests():
+    # A rerun interrupted by quick moves makes the browser send back slider
+    # positions the page had shown before: they must not become requests.
+    at = page_test("identikit")
+    earlier = at.slider(key="ik_pos_face_length").value
+    at.slider(key="ik_pos_nose_length").set_value(95.0).run()
+    assert at.slider(key="ik_pos_face_length").value != earlier  # it follows the face
+    at.slider(key="ik_pos_face_length").set_value(earlier).run()  # a stale echo
+    assert set(at.session_state["ik_fixed"]) == {"nose_length"}
+    at.slider(key="ik_pos_face_length").set_value(10.0).run()  # a real move
+    assert set(at.session_state["ik_fixed"]) == {"nose_length", "face_length"}
+
+
+def test_identikit_conflict_shows_what_is_unmet():
+    at = page_test("identikit")
+    for name, value in (("face_length", 0.0), ("forehead_height", 100.0), ("chin_length", 100.0)):
+        at.slider(key=f"ik_pos_{name}").set_value(value).run()
+    assert not at.exception and not at.error
+    assert at.warning and "could not meet" in at.warning[0].value
+    face = current(at)
+    assert face.generator["unmet"] and np.isfinite(face.fdps).all()
+
+
+def test_export_page_without_and_with_a_face():
+    at = page_test("export")
+    assert not at.exception and "No face yet" in at.info[0].value
+    at.session_state["test_page"] = "random"
+    at.run()
+    at.session_state["test_page"] = "export"
+    at.run()
+    assert not at.exception
+    assert len(at.get("download_button")) == 5
+    at.text_input(key="exp_name").set_value("bad name!").run()
+    assert "file name" in at.error[0].value
+
+
+def test_downloads_are_valid_files(studio):
+    face = studio.identikit(positions={"mouth_width": 80.0}, appearance=studio.appearance("tan", "green"))
+    files = state.downloads(face, "mine")
+    doc = parse_fdp_bytes(files.fdp, "mine.fdp.json")
+    np.testing.assert_allclose(doc.points, face.fdps, atol=1e-4)
+    assert dict(doc.appearance.names) == {"skin_tone": "tan", "eye_color": "green"}
+    with zipfile.ZipFile(io.BytesIO(files.obj_zip)) as z:
+        assert sorted(z.namelist()) == ["mine.mtl", "mine.obj"]
+        obj = z.read("mine.obj").decode()
+    assert "mtllib mine.mtl" in obj and obj.count("\nv ") == studio.mesh.n_vertices
+    glb = trimesh.load(io.BytesIO(files.glb), file_type="glb", force="scene")
+    assert sum(len(g.vertices) for g in glb.geometry.values()) >= studio.mesh.n_vertices
+    assert Image.open(io.BytesIO(files.png)).size == (1024, 512)
+    assert files.ply.startswith(b"ply")
+
+
+@pytest.mark.parametrize("data, message", [
+    (b"", "empty file"),
+    (b"\xff\xfe not text", "not UTF-8"),
+    (b'{"format": ', "malformed or truncated JSON"),
+    (b'{"format": "nope"}', "'format' must be"),
+    (b"[1, 2]", "not a JSON object"),
+    (b" " * 2_000_000, "far too large"),
+])
+def test_bad_uploads_are_named(data, message):
+    with pytest.raises(StudioError, match=message):
+        state.face_from_upload(data, "upload.fdp.json")
+
+
+def test_upload_round_trip_keeps_the_face(studio):
+    face = studio.random_faces(1, seed=3)[0]
+    again = state.face_from_upload(state.downloads(face, "x").fdp, "x y.fdp.json")
+    np.testing.assert_allclose(again.fdps, face.fdps, atol=1e-4)
+    assert again.name == "xy"
+
+
+def test_viewer_payload_matches_the_mesh(studio):
+    face = studio.random_faces(1, seed=5)[0]
+    p = mesh_payload(face)
+    v = studio.mesh.n_vertices
+    positions = np.frombuffer(p["positions"], np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(positions, face.vertices, atol=1e-3)
+    normals = np.frombuffer(p["normals"], np.float32).reshape(-1, 3)
+    used = np.unique(np.frombuffer(p["triangles"], np.uint16))
+    np.testing.assert_allclose(np.linalg.norm(normals[used], axis=1), 1.0, atol=1e-4)
+    assert len(p["colors"]) == 3 * v and used.max() < v
+    lo, hi = positions[used].min(axis=0), positions[used].max(axis=0)
+    np.testing.assert_allclose(p["center"], (lo + hi) / 2, atol=1e-3)
+    assert json.dumps({k: p[k] for k in ("topology", "center", "radius", "revision")})  # JSON-safe
+    assert mesh_payload(face)["revision"] > p["revision"]
+
+
+def test_app_command_checks_the_port():
+    cmd = app_command(8600)
+    assert cmd[cmd.index("--server.port") + 1] == "8600"
+    for bad in (80, 70000, "8501"):
+        with pytest.raises(StudioError, match="port"):
+            app_command(bad)

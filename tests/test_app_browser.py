@@ -1,0 +1,115 @@
+"""End to end: the studio app in a real headless Chromium (Debian's, driven by
+Playwright): sliders, the preview, the 3D view, page switches, downloads,
+two browser sessions at once.
+
+Needs ``/usr/bin/chromium`` and the ``playwright`` package (``.ci/run``
+installs both). Without them the tests skip, unless
+``FACE_STUDIO_REQUIRE_BROWSER=1`` (set by CI), where they fail instead.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import pytest
+import trimesh
+
+from browser_session import app_server, chromium, launch, move_slider, open_page, viewer_state
+
+pytestmark = [pytest.mark.browser, pytest.mark.render]
+
+
+def _missing() -> str | None:
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "the playwright package is not installed"
+    if not chromium():
+        return "Chromium is not installed (Debian: apt-get install chromium)"
+    return None
+
+
+if _missing():
+    if os.environ.get("FACE_STUDIO_REQUIRE_BROWSER") == "1":
+        raise RuntimeError(f"browser tests required, but {_missing()}")
+    pytest.skip(_missing(), allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def app_url(tmp_path_factory):
+    with app_server(tmp_path_factory.mktemp("app") / "server.log") as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = launch(p)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def context(browser):
+    ctx = browser.new_context(viewport={"width": 1500, "height": 1100}, accept_downloads=True)
+    yield ctx
+    ctx.close()
+
+
+def _front_src(page) -> str:
+    return page.evaluate("() => window.__preview.src")
+
+
+def test_moving_a_slider_changes_the_preview_and_the_3d_view(context, app_url, tmp_path):
+    page = open_page(context, f"{app_url}/identikit")
+    before_src, before_view = _front_src(page), viewer_state(page)
+    assert before_view["vertices"] > 20000 and before_view["updates"] >= 1
+    thumb = page.get_by_role("slider", name="Nose length")
+    start_value = float(thumb.input_value())
+    timing = move_slider(page, "Nose length", presses=6, view=True)
+    assert _front_src(page) != before_src
+    assert float(thumb.input_value()) > start_value
+    page.get_by_text("set by you").first.wait_for(timeout=30_000)
+    page.wait_for_timeout(1000)  # all reruns of the quick presses done
+    captions = page.locator('[data-testid="stCaptionContainer"]', has_text="set by you")
+    assert captions.count() == 1  # only the moved slider is a request
+    assert viewer_state(page)["revision"] > before_view["revision"]
+    # the timings are benchmark figures (benchmarks/bench_app.py), not pass marks
+    print(f"slider -> preview {timing['preview_ms']:.0f} ms, -> 3D view {timing['view_ms']:.0f} ms")
+    page.screenshot(path=str(tmp_path / "identikit.png"))
+
+
+def test_page_switch_and_glb_download(context, app_url, tmp_path, studio):
+    page = open_page(context, f"{app_url}/identikit")
+    page.locator('[data-testid="stSidebarNavLink"]', has_text="Export").click()
+    page.get_by_role("heading", name="Export").wait_for(timeout=60_000)
+    with page.expect_download(timeout=120_000) as info:
+        page.get_by_role("button", name="GLB").click()
+    path = tmp_path / "face.glb"
+    info.value.save_as(path)
+    assert info.value.suggested_filename.endswith(".glb")
+    scene = trimesh.load(io.BytesIO(path.read_bytes()), file_type="glb", force="scene")
+    assert sum(len(g.vertices) for g in scene.geometry.values()) >= studio.mesh.n_vertices
+    page.locator('[data-testid="stSidebarNavLink"]', has_text="Random").click()
+    page.get_by_role("heading", name="Random faces").wait_for(timeout=60_000)
+    page.wait_for_selector('[data-testid="stImage"] img', timeout=120_000)
+
+
+def test_two_browser_sessions_render_side_by_side(browser, app_url):
+    # Streamlit runs each session in its own thread; the renderer's one GL
+    # worker thread must serve both (see ../shared/FACTS.md).
+    contexts = [browser.new_context(viewport={"width": 1300, "height": 1000}) for _ in range(2)]
+    try:
+        pages = [open_page(c, f"{app_url}/identikit") for c in contexts]
+        for page, label in zip(pages, ("Mouth width", "Face length")):
+            before = _front_src(page)
+            move_slider(page, label, presses=3)
+            assert _front_src(page) != before
+        assert all(viewer_state(p)["updates"] >= 1 for p in pages)
+        assert not pages[0].get_by_text("Traceback").count()
+    finally:
+        for c in contexts:
+            c.close()

@@ -1,0 +1,495 @@
+"""The identikit: its rules file, the solver's accuracy and plausibility,
+shape categories, appearance choices, bad input and the ``identikit`` command."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import itertools
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from studio import cli
+from studio.constants import IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE
+from studio.errors import DataFileError, StudioError
+from studio.generators.identikit import IdentikitRequest, IdentikitSpace, check_request, solve_identikit
+from studio.generators.identikit_rules import load_identikit_rules, parse_identikit_rules
+from studio.io.fdp_file import read_fdp_file, write_fdp_file
+from studio.io.mesh_export import vertex_colors
+from studio.paths import rules_dir
+from studio.population.measures import load_measures
+from studio.population.pca import fit_fdp_model
+from studio.render.materials import Appearance
+
+#: The accuracy the identikit promises: a met slider is within this share of its population range.
+ACCURACY = 0.02
+FACE_SHAPES = ("oval", "round", "square", "rectangular", "triangular", "heart")
+CHIN_SHAPES = ("round", "square", "pointed", "angular")
+#: Sliders that cannot all be met at once: a short face with a tall forehead and a long chin.
+CONTRADICTION = {"face_length": 0.0, "forehead_height": 100.0, "chin_length": 100.0}
+
+
+@pytest.fixture(scope="module")
+def space(studio) -> IdentikitSpace:
+    return studio.identikit_space
+
+
+def run_cli(capsys, *args):
+    code = cli.main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def position_of(space: IdentikitSpace, points: np.ndarray, name: str) -> float:
+    """Slider position (% of the population's range) a face measures."""
+    return space.position(name, float(space.measure(points, name)))
+
+
+# --- the rules file -----------------------------------------------------------
+
+def _rules_doc() -> dict:
+    """The real ``rules/identikit.toml``, parsed (a fresh copy to edit)."""
+    return copy.deepcopy(tomllib.loads((rules_dir() / "identikit.toml").read_text(encoding="utf-8")))
+
+
+def _descriptor(doc: dict, name: str) -> dict:
+    return next(d for d in doc["descriptor"] if d["name"] == name)
+
+
+def test_rules_file_lists_the_sliders_shapes_and_looks():
+    rules = load_identikit_rules()
+    assert len(rules.sliders) == 19 and len(set(rules.slider_names)) == 19
+    assert set(rules.slider_names) <= set(load_measures().names)
+    assert rules.descriptor("face_shape").choice_names == FACE_SHAPES
+    assert rules.descriptor("chin_shape").choice_names == CHIN_SHAPES
+    for d in rules.descriptors:
+        assert d.prototypes.shape == (len(d.choices), len(d.features))
+    a = rules.appearance
+    assert a.default_skin_tone in {s.name for s in a.skin_tones}
+    assert a.default_eye_color in {s.name for s in a.eye_colors}
+    assert a.brow_range[0] <= a.brow_default <= a.brow_range[1]
+
+
+def test_rules_reject_an_unknown_format_version(tmp_path):
+    text = (rules_dir() / "identikit.toml").read_text(encoding="utf-8")
+    assert "format_version = 1\n" in text
+    bad = tmp_path / "identikit.toml"
+    bad.write_text(text.replace("format_version = 1\n", "format_version = 7\n"), encoding="utf-8")
+    with pytest.raises(DataFileError, match="unknown format_version 7"):
+        load_identikit_rules(str(bad))
+    bad.write_text(text.replace("format_version = 1\n", ""), encoding="utf-8")
+    with pytest.raises(DataFileError, match="missing format_version"):
+        load_identikit_rules(str(bad))
+
+
+def _set(path: tuple, value):
+    """An edit setting ``doc[path[0]][path[1]]... = value``."""
+
+    def edit(doc):
+        target = doc
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+
+    return edit
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_set(("slider", 0, "measure"), "nose_size"), r"slider #1: unknown measure 'nose_size'"),
+    (_set(("slider", 1, "measure"), "face_length"), r"slider #2: face_length is listed twice"),
+    (lambda doc: doc.pop("slider"), r"no \[\[slider\]\] tables"),
+    (_set(("ratio", 0, "formula"), "face_length / face_girth"), r"ratio elongation.*unknown name 'face_girth'"),
+    (_set(("ratio", 0, "name"), "face_width"), r"ratio #1: 'face_width' must be a new snake_case name"),
+    (_set(("ratio", 1, "name"), "elongation"), r"ratio #2: 'elongation' must be a new snake_case name"),
+    (lambda doc: _descriptor(doc, "face_shape")["features"].append("roundness"),
+     r"descriptor face_shape: features must be ratio names; unknown: roundness"),
+    (lambda doc: _descriptor(doc, "face_shape")["choices"][2].update(prototype=[0.1, 0.2]),
+     r"descriptor face_shape: choice #3: prototype needs 3 numbers"),
+    (lambda doc: _descriptor(doc, "chin_shape")["choices"][0].update(prototype=[0.0, 9.0, 0.0]),
+     r"descriptor chin_shape: choice #1: prototype needs 3 numbers within ±5"),
+    (lambda doc: _descriptor(doc, "chin_shape")["choices"][0].update(prototype=[0.0, math.nan, 0.0]),
+     r"choice #1: prototype needs 3 numbers"),
+    (lambda doc: _descriptor(doc, "chin_shape").update(margin=7), r"descriptor chin_shape: margin must be in \[0, 5\)"),
+    (lambda doc: _descriptor(doc, "face_shape")["choices"][1].update(name="oval"),
+     r"descriptor face_shape: needs two or more choices with distinct names"),
+    (lambda doc: _descriptor(doc, "face_shape").update(choices=_descriptor(doc, "face_shape")["choices"][:1]),
+     r"descriptor face_shape: needs two or more choices"),
+    (lambda doc: _descriptor(doc, "face_shape").update(name="skin_tone"), r"appearance names"),
+    (lambda doc: doc.pop("appearance"), r"missing \[appearance\] table"),
+    (_set(("appearance", "default_skin_tone"), "green"), r"defaults must be among the listed choices"),
+    (_set(("appearance", "default_eye_color"), "violet"), r"defaults must be among the listed choices"),
+    (lambda doc: doc["appearance"]["skin_tone"][0].update(color=[0.9, 1.4, 0.5]),
+     r"skin_tone #1: a colour is three numbers in 0..1"),
+    (lambda doc: doc["appearance"]["eye_color"].append({"name": "blue", "color": [0.1, 0.1, 0.1]}),
+     r"eye_color: a name is used twice"),
+    (_set(("appearance", "skin_tone"), []), r"skin_tone: a non-empty list"),
+    (_set(("appearance", "eyebrow_thickness"), {"min": 1.5, "max": 1.0, "default": 1.2}),
+     r"eyebrow_thickness needs 0 <= min <= default <= max <= 5"),
+    (_set(("appearance", "eyebrow_thickness"), {"min": 0.0, "max": 2.0}), r"eyebrow_thickness: missing 'default'"),
+])
+def test_rules_errors_name_the_problem(edit, message):
+    doc = _rules_doc()
+    parse_identikit_rules(doc, load_measures())  # the unedited file is fine
+    edit(doc)
+    with pytest.raises(DataFileError, match=message):
+        parse_identikit_rules(doc, load_measures())
+
+
+# --- population scales and labels ------------------------------------------------
+
+def test_slider_scale_runs_over_the_database(space):
+    for name in space.rules.slider_names:
+        lo, hi = space.low[name], space.high[name]
+        assert hi > lo
+        assert space.position(name, lo) == pytest.approx(0.0) and space.position(name, hi) == pytest.approx(100.0)
+        assert space.value_at(name, 37.0) == pytest.approx(lo + 0.37 * (hi - lo))
+        assert space.position(name, space.value_at(name, 63.5)) == pytest.approx(63.5)
+        median = float(np.median(space.measure(space.database_points, name)))
+        assert space.percentile(name, median) == pytest.approx(50.0, abs=0.5)
+        assert space.percentile(name, lo - 1) == 0.0 and space.percentile(name, hi + 1) == 100.0
+
+
+def test_every_database_face_has_a_label_and_every_choice_is_used(space):
+    n = len(space.database_points)
+    for d in space.rules.descriptors:
+        labels = np.asarray(space.database_labels[d.name])
+        assert labels.shape == (n,)
+        assert labels.min() >= 0 and labels.max() < len(d.choices)
+        counts = np.bincount(labels, minlength=len(d.choices))
+        unused = [c.name for c, k in zip(d.choices, counts) if k == 0]
+        assert not unused, f"{d.name}: no database face is {', '.join(unused)}"
+        # one face at a time gives the batch's label
+        for i in range(0, n, 50):
+            assert space.label(space.database_points[i], d.name) == d.choices[labels[i]].name
+
+
+# --- the solver -------------------------------------------------------------------
+
+def test_empty_request_gives_the_mean_face(studio, space):
+    result = solve_identikit(space, IdentikitRequest())
+    assert np.array_equal(result.z, np.zeros(studio.model.n_components))
+    assert result.mahalanobis == 0.0 and result.ok and result.source == "solver"
+    np.testing.assert_allclose(result.points, studio.model.mean, atol=0.05)  # only the rigid parts move
+    face = studio.identikit()
+    assert face.generator["unmet"] == [] and face.generator["requests"] == {"values": {}, "categories": {}}
+    assert face.mahalanobis < 1e-3
+    np.testing.assert_array_equal(face.fdps, result.points)
+
+
+def _random_request(space: IdentikitSpace, rng) -> dict:
+    """1-5 sliders, each by position (uniform in 2..98 %) or by value (inside the same span)."""
+    names = rng.choice(space.rules.slider_names, size=int(rng.integers(1, 6)), replace=False)
+    positions, values = {}, {}
+    for name in names:
+        p = float(rng.uniform(2.0, 98.0))
+        if rng.random() < 0.5:
+            positions[str(name)] = p
+        else:
+            values[str(name)] = space.value_at(str(name), p)
+    return {"positions": positions, "values": values}
+
+
+def test_random_requests_are_met_by_plausible_faces(space, rng):
+    distances = []
+    for trial in range(40):
+        asked = _random_request(space, rng)
+        request = check_request(space, **asked)
+        result = solve_identikit(space, request)
+        assert np.isfinite(result.points).all()
+        errors = {name: abs(float(space.measure(result.points, name)) - target) / space.range(name)
+                  for name, target in request.values.items()}
+        worst = max(errors, key=errors.get)
+        assert errors[worst] <= ACCURACY, f"trial {trial} {asked}: {worst} off by {errors[worst]:.1%} of its range"
+        # what the result reports unmet is exactly what misses the solver's tolerance
+        assert {u.name for u in result.unmet} == {n for n, e in errors.items() if e > IDENTIKIT_SLIDER_TOLERANCE}
+        assert result.mahalanobis == pytest.approx(float(np.linalg.norm(result.z)))
+        distances.append(result.mahalanobis)
+    assert np.median(distances) <= np.percentile(space.database_mahalanobis, 90)
+
+
+@pytest.mark.parametrize("face_shape, chin_shape", list(itertools.product(FACE_SHAPES, CHIN_SHAPES)))
+def test_every_shape_combination_is_met(studio, space, face_shape, chin_shape):
+    face = studio.identikit(categories={"face_shape": face_shape, "chin_shape": chin_shape})
+    assert space.label(face.fdps, "face_shape") == face_shape
+    assert space.label(face.fdps, "chin_shape") == chin_shape
+    assert face.generator["unmet"] == []
+    assert face.mahalanobis <= np.percentile(space.database_mahalanobis, 90)
+
+
+def test_shapes_and_sliders_together(studio, space):
+    face = studio.identikit(positions={"nose_length": 70.0, "mouth_width": 25.0},
+                            categories={"face_shape": "heart", "chin_shape": "pointed"})
+    assert face.generator["unmet"] == []
+    assert position_of(space, face.fdps, "nose_length") == pytest.approx(70.0, abs=100 * ACCURACY)
+    assert position_of(space, face.fdps, "mouth_width") == pytest.approx(25.0, abs=100 * ACCURACY)
+    assert space.label(face.fdps, "face_shape") == "heart" and space.label(face.fdps, "chin_shape") == "pointed"
+
+
+def test_contradictory_requests_give_a_face_and_say_what_is_unmet(studio, space):
+    face = studio.identikit(positions=CONTRADICTION)
+    assert np.isfinite(face.fdps).all()
+    assert face.mahalanobis <= max(IDENTIKIT_MAX_MAHALANOBIS, float(space.database_mahalanobis.max())) + 1e-6
+    unmet = face.generator["unmet"]
+    assert unmet, "these requests cannot all be met"
+    assert len(unmet) < len(CONTRADICTION)  # the rest are met
+    for miss in unmet:
+        name = miss["request"]
+        assert name in CONTRADICTION and miss["unit"] == "mm"
+        got = float(space.measure(face.fdps, name))
+        wanted = space.value_at(name, CONTRADICTION[name])
+        assert miss["off_by"] > IDENTIKIT_SLIDER_TOLERANCE * space.range(name)
+        assert miss["off_by"] == pytest.approx(abs(got - wanted), abs=1e-3)
+        assert miss["got"] == f"{got:.2f} mm" and miss["wanted"] == f"{wanted:.2f} mm"
+    for name in set(CONTRADICTION) - {m["request"] for m in unmet}:
+        assert position_of(space, face.fdps, name) == pytest.approx(CONTRADICTION[name], abs=100 * ACCURACY)
+    # the calibrated head is fine too
+    assert np.isfinite(face.vertices).all()
+
+
+def test_unmet_requests_are_kept_in_the_fdp_file(studio, tmp_path):
+    face = studio.identikit(positions=CONTRADICTION, name="odd")
+    (path,) = face.save(tmp_path / "odd", formats=("fdp",))
+    doc = read_fdp_file(path)
+    assert doc.generator["name"] == "identikit"
+    assert doc.generator["unmet"] == face.generator["unmet"] and doc.generator["unmet"]
+    assert set(doc.generator["requests"]["values"]) == set(CONTRADICTION)
+
+
+def test_a_symmetric_population_gives_mirror_symmetric_faces(studio):
+    """With a left-right symmetric model (database and its mirror image) the
+    most plausible face meeting a request is mirror-symmetric: every measure is."""
+    fdps = studio.feature_points
+    left, right = np.array(fdps.mirror_pairs).T
+    swap = np.arange(len(fdps))
+    swap[left], swap[right] = right, left
+
+    def mirror(points):
+        return (points * [-1.0, 1.0, 1.0])[..., swap, :]
+
+    db = studio.database
+    both = np.concatenate([db.fdps, mirror(db.fdps)])
+    np.testing.assert_allclose(studio.measures.evaluate(both[len(db):]), db.measures, atol=1e-9)
+    symmetric_db = dataclasses.replace(db, coefficients=np.concatenate([db.coefficients] * 2), fdps=both,
+                                       measures=studio.measures.evaluate(both))
+    model = fit_fdp_model(both, db.fdp_ids)
+    space = IdentikitSpace(model, symmetric_db, studio.identikit_rules, studio.measures, studio.parts, fdps,
+                           studio.mesh.vertices)
+    requests = [{"positions": {"nose_length": 80.0, "face_width": 30.0}},
+                {"positions": {"eye_separation": 15.0, "mouth_width": 70.0, "ear_size": 55.0}},
+                {"categories": {"face_shape": "heart", "chin_shape": "pointed"}}]
+    for asked in requests:
+        result = solve_identikit(space, check_request(space, **asked))
+        assert result.ok, asked
+        assert np.abs(mirror(result.points) - result.points).max() < 1e-3, asked
+
+
+# --- bad input --------------------------------------------------------------------
+
+def _range_text(space, name):
+    return f"{space.low[name]:.1f}..{space.high[name]:.1f} mm"
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"positions": {"nose_length": 170}}, r"nose_length = 170 %: slider positions are 0\.\.100 %"),
+    ({"positions": {"nose_length": -5}}, r"nose_length = -5 %: slider positions are 0\.\.100 %"),
+    ({"values": {"nose_length": 500.0}}, r"nose_length = 500 mm is outside the population's range"),
+    ({"values": {"nose_length": 5.0}}, r"nose_length = 5 mm is outside the population's range"),
+    ({"positions": {"nose_length": "long"}}, r"nose_length = 'long' is not a number"),
+    ({"values": {"nose_length": None}}, r"nose_length = None is not a number"),
+    ({"positions": {"nose_length": math.nan}}, r"nose_length = nan is not a finite number"),
+    ({"values": {"nose_length": math.inf}}, r"nose_length = inf is not a finite number"),
+    ({"positions": {"nose_size": 50}}, r"unknown slider 'nose_size'; sliders: face_length, "),
+    ({"values": {"nose_length": 55.0}, "positions": {"nose_length": 50}}, r"slider nose_length is set twice"),
+    ({"categories": {"face_form": "oval"}}, r"unknown descriptor 'face_form'; descriptors: face_shape, chin_shape"),
+    ({"categories": {"face_shape": "egg"}}, r"face_shape = 'egg': choose from oval, round, square, rectangular"),
+    ({"categories": {"chin_shape": "oval"}}, r"chin_shape = 'oval': choose from round, square, pointed, angular"),
+])
+def test_bad_requests_name_the_problem(studio, kwargs, message):
+    with pytest.raises(StudioError, match=message):
+        studio.identikit(**kwargs)
+
+
+def test_out_of_range_value_gives_the_allowed_range(studio, space):
+    with pytest.raises(StudioError) as info:
+        studio.identikit(values={"chin_width": space.high["chin_width"] + 2.0})
+    assert _range_text(space, "chin_width") in str(info.value)
+    # the ends themselves are allowed
+    studio.identikit(values={"chin_width": space.high["chin_width"]})
+    studio.identikit(positions={"chin_width": 0.0})
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"skin_tone": "green"}, r"unknown skin_tone 'green'; choose from porcelain, light, "),
+    ({"eye_color": "red"}, r"unknown eye_color 'red'; choose from blue, "),
+    ({"eyebrow_thickness": 3.0}, r"eyebrow_thickness = 3.0: allowed 0\.\.2"),
+    ({"eyebrow_thickness": -0.5}, r"eyebrow_thickness = -0.5: allowed 0\.\.2"),
+    ({"eyebrow_thickness": math.nan}, r"eyebrow_thickness = nan: allowed 0\.\.2"),
+    ({"eyebrow_thickness": "bushy"}, r"eyebrow_thickness = 'bushy' is not a number"),
+])
+def test_bad_appearance_names_the_problem(studio, kwargs, message):
+    with pytest.raises(StudioError, match=message):
+        studio.appearance(**kwargs)
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"nose_length": "170%"}, r"slider positions are 0\.\.100 %"),
+    ({"nose_length": "500mm"}, r"nose_length = 500 mm is outside the population's range"),
+    ({"nose_length": "500"}, r"outside the population's range"),
+    ({"nose_length": "long"}, r"nose_length = 'long': give a slider position like 70% or a value in mm"),
+    ({"nose_length": "5cm"}, r"nose_length = '5cm': give"),
+    ({"nose_length": "nan%"}, r"nose_length = 'nan': give a slider position like 70%"),
+    ({"nose_length": "inf"}, r"nose_length = 'inf': give"),
+    ({"nose_size": "50%"}, r"unknown setting 'nose_size'; known: face_length, "),
+    ({"face_shape": "egg"}, r"face_shape = 'egg': choose from oval"),
+    ({"skin_tone": "green"}, r"unknown skin_tone 'green'"),
+    ({"eye_color": "red"}, r"unknown eye_color 'red'"),
+    ({"eyebrow_thickness": "9"}, r"allowed 0\.\.2"),
+    ({"eyebrow_thickness": "thin"}, r"eyebrow_thickness = 'thin' is not a number"),
+])
+def test_bad_settings_name_the_problem(studio, settings, message):
+    with pytest.raises(StudioError, match=message):
+        studio.identikit_from_settings({"mouth_width": "50%", **settings})
+
+
+def test_settings_accept_positions_values_and_units(studio, space):
+    value = space.value_at("nose_length", 40.0)
+    by_position = studio.identikit_from_settings({"nose_length": "40%"})
+    by_value = studio.identikit_from_settings({"nose_length": f"{value:.6f}"})
+    by_unit = studio.identikit_from_settings({"nose_length": f" {value:.6f}mm "})
+    for face in (by_position, by_value, by_unit):
+        assert position_of(space, face.fdps, "nose_length") == pytest.approx(40.0, abs=0.5)
+        assert face.generator["unmet"] == []
+    look = studio.identikit_from_settings({"skin_tone": "tan", "eye_color": "green", "eyebrow_thickness": "1.5"})
+    rules = studio.identikit_rules.appearance
+    assert look.appearance.skin_color == rules.skin("tan").color
+    assert look.appearance.iris_color == rules.eye("green").color
+    assert look.appearance.eyebrow_thickness == 1.5
+    assert dict(look.appearance.names) == {"skin_tone": "tan", "eye_color": "green"}
+
+
+# --- appearance ---------------------------------------------------------------------
+
+def test_appearance_defaults_come_from_the_rules(studio):
+    rules = studio.identikit_rules.appearance
+    a = studio.appearance()
+    assert a.skin_color == rules.skin(rules.default_skin_tone).color
+    assert a.iris_color == rules.eye(rules.default_eye_color).color
+    assert a.eyebrow_thickness == rules.brow_default
+
+
+def test_appearance_changes_the_vertex_colours(studio):
+    mesh = studio.mesh
+    skin = mesh.group_indices(("face",))
+    eyes = mesh.group_indices(("iris_left", "iris_right"))
+    base = vertex_colors(mesh, studio.appearance())
+    darker = vertex_colors(mesh, studio.appearance(skin_tone="deep"))
+    green = vertex_colors(mesh, studio.appearance(eye_color="green"))
+    luma = np.array([0.2126, 0.7152, 0.0722])
+    assert (darker[skin] @ luma).mean() < 0.6 * (base[skin] @ luma).mean()
+    np.testing.assert_array_equal(darker[eyes], base[eyes])
+    assert np.abs(green[eyes] - base[eyes]).max() > 0.05
+    np.testing.assert_array_equal(green[skin], base[skin])
+
+
+@pytest.mark.render
+def test_appearance_changes_the_rendered_face(studio):
+    face = studio.identikit(positions={"nose_length": 60.0}, appearance=studio.appearance())
+    other = studio.face_from_fdps(face.fdps, face.generator,
+                                  appearance=studio.appearance(skin_tone="deep", eye_color="dark_brown"))
+    a = np.asarray(face.render("front", 128)).astype(int)
+    b = np.asarray(other.render("front", 128)).astype(int)
+    changed = np.abs(a - b).max(axis=2) > 12
+    assert changed.mean() > 0.1  # the skin, not a few pixels
+    assert b[changed].mean() < a[changed].mean()  # deep skin renders darker
+
+
+def test_fdp_file_keeps_the_appearance(studio, tmp_path):
+    look = studio.appearance(skin_tone="olive", eye_color="hazel", eyebrow_thickness=0.4)
+    face = studio.identikit(categories={"face_shape": "round"}, appearance=look, name="look")
+    path = write_fdp_file(tmp_path / "look.fdp.json", face.fdps, face.generator, face.measures, face.appearance)
+    doc = read_fdp_file(path)
+    assert doc.appearance == look
+    assert json.loads(path.read_text())["appearance"]["skin_tone"] == "olive"
+    again = studio.load_face(path)
+    assert again.appearance == look
+    np.testing.assert_allclose(again.fdps, face.fdps, atol=1e-4)
+    # a face without appearance choices writes no appearance
+    plain = write_fdp_file(tmp_path / "plain.fdp.json", face.fdps, face.generator, appearance=Appearance())
+    assert "appearance" not in json.loads(plain.read_text())
+    assert read_fdp_file(plain).appearance is None
+
+
+# --- the command line ----------------------------------------------------------------
+
+NO_RENDER = "fdp,obj,glb,ply"
+
+
+def test_cli_identikit_writes_a_face(capsys, tmp_path, space):
+    out = tmp_path / "kit"
+    code, stdout, err = run_cli(capsys, "identikit", "--set", "nose_length=70%", "--set", "face_shape=oval",
+                                "--set", "skin_tone=tan", "--formats", NO_RENDER, "--out", str(out))
+    assert code == 0, err
+    assert "2 of 2 requests met" in stdout and err == ""
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        f"identikit.{ext}" for ext in ("fdp.json", "obj", "mtl", "glb", "ply"))
+    doc = read_fdp_file(out / "identikit.fdp.json")
+    assert position_of(space, doc.points, "nose_length") == pytest.approx(70.0, abs=0.6)
+    wanted = space.value_at("nose_length", 70.0)
+    assert doc.measures["nose_length"] == pytest.approx(wanted, abs=0.006 * space.range("nose_length"))
+    assert space.label(doc.points, "face_shape") == "oval"
+    assert doc.generator["name"] == "identikit" and doc.generator["unmet"] == []
+    assert doc.generator["requests"]["categories"] == {"face_shape": "oval"}
+    assert dict(doc.appearance.names)["skin_tone"] == "tan"
+
+
+def test_cli_identikit_warns_about_unmet_requests(capsys, tmp_path):
+    out = tmp_path / "odd"
+    sets = [x for name, p in CONTRADICTION.items() for x in ("--set", f"{name}={p:g}%")]
+    code, stdout, err = run_cli(capsys, "identikit", *sets, "--formats", "fdp", "--out", str(out))
+    assert code == 0
+    assert "warning: not met:" in err and f"of {len(CONTRADICTION)} requests met" in stdout
+    assert (out / "identikit.fdp.json").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "nose_length=170%"], "slider positions are 0..100 %"),
+    (["--set", "nose_length=500mm"], "outside the population's range"),
+    (["--set", "nose_length=long"], "give a slider position like 70%"),
+    (["--set", "nose_length=nan"], "give a slider position"),
+    (["--set", "nose_size=50%"], "unknown setting 'nose_size'"),
+    (["--set", "face_shape=egg"], "choose from oval"),
+    (["--set", "chin_shape="], "expected NAME=VALUE"),
+    (["--set", "nose_length"], "expected NAME=VALUE"),
+    (["--set", "skin_tone=green"], "unknown skin_tone 'green'"),
+    (["--set", "eyebrow_thickness=3"], "allowed 0..2"),
+    (["--set", "nose_length=60%", "--set", "nose_length=65%"], "a setting is given twice"),
+    (["--set", "nose_length=60%", "--formats", "obj,fbx"], "formats must be chosen from"),
+])
+def test_cli_identikit_bad_input(capsys, tmp_path, args, message):
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "identikit", *args, "--out", str(out))
+    assert code == 2 and message in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_cli_identikit_needs_an_output_folder(capsys):
+    code, _, err = run_cli(capsys, "identikit", "--set", "nose_length=60%")
+    assert code == 2 and "needs --out" in err and err.count("\n") == 1
+
+
+def test_cli_identikit_list(capsys, tmp_path, space):
+    code, stdout, err = run_cli(capsys, "identikit", "--list")
+    assert code == 0 and err == ""
+    for s in space.rules.sliders:
+        assert f"{s.measure} " in stdout and s.label in stdout
+        assert f"{space.low[s.measure]:.1f}" in stdout and f"{space.high[s.measure]:.1f}" in stdout
+    for d in space.rules.descriptors:
+        line = next(x for x in stdout.splitlines() if x.startswith(f"{d.name} "))
+        assert all(f"{c} (" in line for c in d.choice_names)
+    assert "skin_tone: porcelain" in stdout and "eye_color: blue" in stdout and "eyebrow_thickness: 0 .. 2" in stdout
+    assert not list(tmp_path.iterdir())
