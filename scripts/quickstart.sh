@@ -6,8 +6,10 @@
 #
 # Setup: the Debian packages pyrender needs to render offscreen with Mesa's
 # EGL (software, no GPU needed) and Python's venv, then a virtual environment
-# .venv/ with the studio installed from this checkout. Re-running is cheap:
-# what is already there is kept.
+# .venv/ with the studio installed from this checkout. The test job also
+# installs Debian's Chromium, which the app's end-to-end tests drive (through
+# the playwright package; it never downloads a browser itself). Re-running is
+# cheap: what is already there is kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 job="${1:-run}"
@@ -15,6 +17,9 @@ case "$job" in run|test) ;; *) echo "usage: bash scripts/quickstart.sh [run|test
 
 # --- 1. system packages ------------------------------------------------------
 packages=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libxrender1)
+if [ "$job" = test ]; then
+  packages+=(chromium)
+fi
 if ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
   packages+=(python3 python3-venv python3-pip)
 fi

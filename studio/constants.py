@@ -95,9 +95,14 @@ IDENTIKIT_Z_LIMIT = 4.0
 #: its 99th percentile 7.3): beyond, requests are reported unmet instead.
 #: Faces at 11 still looked human (checked by eye; at 17 the teeth came
 #: through the cheeks), but extreme slider mixes near 11 left folded
-#: triangles after calibration more often and slowed it: 9 keeps the
-#: identikit just beyond the real population.
-IDENTIKIT_MAX_MAHALANOBIS = 9.0
+#: triangles after calibration more often and slowed it; at 9 some
+#: in-range slider mixes could no longer be met (one needed 9.6): 10 keeps
+#: the identikit just beyond the real population.
+IDENTIKIT_MAX_MAHALANOBIS = 10.0
+#: Stopping tolerance of the constrained solve on the objective |z|^2 / 2: a
+#: change of 1e-6 is far below what a face shows, and stricter values only
+#: make shape requests run into the iteration limit.
+IDENTIKIT_FTOL = 1e-6
 #: Iteration limit of one constrained (SLSQP) solve.
 IDENTIKIT_MAX_ITERATIONS = 60
 #: Finite-difference step of the constraint Jacobians, in z units.

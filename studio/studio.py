@@ -50,6 +50,11 @@ class RandomRun:
     files: list[Path] = field(default_factory=list)
 
 
+#: the gallery's identikit sheet: (face_shape, chin_shape) requests
+GALLERY_SHAPES = (("oval", "round"), ("round", "round"), ("square", "square"),
+                  ("rectangular", "angular"), ("triangular", "pointed"), ("heart", "pointed"))
+
+
 class Studio:
     """Facade over the studio's data and engines (everything built lazily, once).
 
@@ -338,6 +343,21 @@ class Studio:
         return contact_sheet(images, captions, columns=6,
                              title=f"Jaw opening (FAP 3) and the 14 visemes (FAP 1) on {face.name}")
 
+    def identikit_shape_sheet(self, combos=GALLERY_SHAPES, size: int = 320) -> Image.Image:
+        """Identikit faces asked only for a face and a chin shape, each captioned with
+        what the rules classify it as (front and three-quarter views)."""
+        from .render.pictures import contact_sheet
+
+        space, images, captions = self.identikit_space, [], []
+        for face_shape, chin_shape in combos:
+            face = self.identikit(categories={"face_shape": face_shape, "chin_shape": chin_shape})
+            for view in ("front", "three_quarter"):
+                images.append(face.render(view, 512).resize((size, size), Image.LANCZOS))
+            got = (space.label(face.fdps, "face_shape"), space.label(face.fdps, "chin_shape"))
+            captions += [f"asked {face_shape} face, {chin_shape} chin",
+                         f"classified {got[0]}, {got[1]}; D={face.mahalanobis:.1f}"]
+        return contact_sheet(images, captions, columns=4, title="Identikit: face shape x chin shape requests")
+
     def write_gallery(self, out: str | Path, seed: int = 2026, count: int = 16) -> list[Path]:
         """Regenerate the gallery: a contact sheet of random faces, the feature-point
         annotation picture, the measure distributions plot."""
@@ -354,7 +374,8 @@ class Studio:
                             ("feature_points.png", feature_point_sheet(self.mesh.vertices, self.feature_points)),
                             ("measure_distributions.png", measure_distributions(self.database)),
                             ("expressions.png", self.expression_sheet(faces[:3])),
-                            ("visemes.png", self.viseme_sheet(faces[3]))):
+                            ("visemes.png", self.viseme_sheet(faces[3])),
+                            ("identikit_shapes.png", self.identikit_shape_sheet())):
             with atomic_path(out_dir / name) as tmp:
                 image.save(tmp, format="PNG")
             files.append(out_dir / name)

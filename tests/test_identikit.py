@@ -113,7 +113,8 @@ def _set(path: tuple, value):
      r"descriptor chin_shape: choice #1: prototype needs 3 numbers within ±5"),
     (lambda doc: _descriptor(doc, "chin_shape")["choices"][0].update(prototype=[0.0, math.nan, 0.0]),
      r"choice #1: prototype needs 3 numbers"),
-    (lambda doc: _descriptor(doc, "chin_shape").update(margin=7), r"descriptor chin_shape: margin must be in \[0, 5\)"),
+    (lambda doc: _descriptor(doc, "chin_shape").update(radius=7), r"descriptor chin_shape: radius must be in \(0, 5\)"),
+    (lambda doc: _descriptor(doc, "chin_shape").update(radius=0.9), r"radius 0.9 must be under half"),
     (lambda doc: _descriptor(doc, "face_shape")["choices"][1].update(name="oval"),
      r"descriptor face_shape: needs two or more choices with distinct names"),
     (lambda doc: _descriptor(doc, "face_shape").update(choices=_descriptor(doc, "face_shape")["choices"][:1]),
@@ -290,7 +291,8 @@ def test_a_symmetric_population_gives_mirror_symmetric_faces(studio):
 # --- bad input --------------------------------------------------------------------
 
 def _range_text(space, name):
-    return f"{space.low[name]:.1f}..{space.high[name]:.1f} mm"
+    lo, hi = space.shown_range(name)
+    return f"{lo:.1f}..{hi:.1f} mm"
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -487,7 +489,8 @@ def test_cli_identikit_list(capsys, tmp_path, space):
     assert code == 0 and err == ""
     for s in space.rules.sliders:
         assert f"{s.measure} " in stdout and s.label in stdout
-        assert f"{space.low[s.measure]:.1f}" in stdout and f"{space.high[s.measure]:.1f}" in stdout
+        lo, hi = space.shown_range(s.measure)
+        assert f"{lo:.1f} .. {hi:7.1f}" in stdout
     for d in space.rules.descriptors:
         line = next(x for x in stdout.splitlines() if x.startswith(f"{d.name} "))
         assert all(f"{c} (" in line for c in d.choice_names)

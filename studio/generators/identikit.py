@@ -22,8 +22,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..calibration.rigid import RigidPart, rigid_consistent
-from ..constants import (IDENTIKIT_FD_STEP, IDENTIKIT_MAX_ITERATIONS, IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE,
-                         IDENTIKIT_SOFT_WEIGHT, IDENTIKIT_Z_LIMIT)
+from ..constants import (IDENTIKIT_FD_STEP, IDENTIKIT_FTOL, IDENTIKIT_MAX_ITERATIONS, IDENTIKIT_MAX_MAHALANOBIS,
+                         IDENTIKIT_SLIDER_TOLERANCE, IDENTIKIT_SOFT_WEIGHT, IDENTIKIT_Z_LIMIT)
 from ..errors import StudioError
 from ..generic.feature_points import FeaturePointSet
 from ..population.database import FaceDatabase
@@ -205,11 +205,11 @@ def _residuals(space: IdentikitSpace, request: IdentikitRequest):
         p = space.points_of(z)
         out = []
         for d, choice in wanted:
-            k = d.choice_names.index(choice)
+            # typical of the choice: within `radius` of its prototype (which
+            # the rules make less than half way to any other prototype)
             f = space.features(p, d)
-            d2 = ((f[..., None, :] - d.prototypes) ** 2).sum(axis=-1)
-            others = np.delete(d2, k, axis=-1)
-            out.append(others - d2[..., k:k + 1] - d.margin)
+            d2 = ((f - d.prototypes[d.choice_names.index(choice)]) ** 2).sum(axis=-1)
+            out.append((d.radius ** 2 - d2)[..., None])
         return np.concatenate(out, axis=-1) if out else np.zeros(z.shape[:-1] + (0,))
 
     return eq, ineq
@@ -249,13 +249,26 @@ def _hard_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray 
         constraints.append({"type": "ineq", "fun": lambda z: ineq(z[None])[0],
                             "jac": lambda z: _jacobian(ineq, z)[1]})
     try:
-        res = minimize(lambda z: 0.5 * z @ z, np.zeros(t), jac=lambda z: z, method="SLSQP",
+        res = minimize(lambda z: 0.5 * z @ z, _start(space, request), jac=lambda z: z, method="SLSQP",
                        bounds=[(-IDENTIKIT_Z_LIMIT, IDENTIKIT_Z_LIMIT)] * t, constraints=constraints,
-                       options={"maxiter": IDENTIKIT_MAX_ITERATIONS, "ftol": 1e-10})
+                       options={"maxiter": IDENTIKIT_MAX_ITERATIONS, "ftol": IDENTIKIT_FTOL})
     except (ValueError, np.linalg.LinAlgError) as exc:  # a singular step: treat as not solved
         log.info("identikit: constrained solve failed (%s)", exc)
         return None
     return res.x if np.isfinite(res.x).all() else None
+
+
+def _start(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray:
+    """Where the constrained solve starts: the mean face, or for shape requests the
+    average of the database faces of those shapes (SLSQP then needs far fewer steps)."""
+    if not request.categories:
+        return np.zeros(space.model.n_components)
+    members = np.ones(len(space.database_z), dtype=bool)
+    for name, choice in request.categories.items():
+        members &= space.database_labels[name] == space.rules.descriptor(name).choice_names.index(choice)
+    if not members.any():
+        return np.zeros(space.model.n_components)
+    return space.database_z[members].mean(axis=0)
 
 
 def _soft_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray:
@@ -283,16 +296,12 @@ def _soft_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray:
 
 
 def _misses(space: IdentikitSpace, request: IdentikitRequest, z: np.ndarray) -> dict[str, float]:
-    """Each request's miss at z, scaled (sliders: fraction of the range; categories: the margin deficit)."""
+    """Each request's miss at z, scaled (sliders: fraction of the range; categories: the
+    squared-z distance beyond the choice's radius)."""
     eq, ineq = _residuals(space, request)
     out = dict(zip(request.values, np.abs(eq(z[None])[0])))
-    if request.categories:
-        i = ineq(z[None])[0]
-        k = 0
-        for name in request.categories:
-            n = len(space.rules.descriptor(name).choices) - 1
-            out[name] = float(max(-i[k:k + n].min(), 0.0))
-            k += n
+    for name, miss in zip(request.categories, ineq(z[None])[0]):
+        out[name] = float(max(-miss, 0.0))
     return out
 
 

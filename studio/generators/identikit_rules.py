@@ -52,7 +52,7 @@ class Descriptor:
     name: str
     label: str
     features: tuple[str, ...]  #: ratio names
-    margin: float  #: squared-z margin a requested choice must win by
+    radius: float  #: a requested choice: features within this z distance of its prototype
     choices: tuple[Choice, ...]
 
     @property
@@ -186,9 +186,9 @@ def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = FILE_NAM
         unknown = [f for f in features if f not in ratio_names]
         if not features or unknown:
             raise DataFileError(f"{label}: features must be ratio names; unknown: {', '.join(map(str, unknown))}")
-        margin = require(e, "margin", (int, float), label)
-        if not 0 <= margin < 5:
-            raise DataFileError(f"{label}: margin must be in [0, 5)")
+        radius = require(e, "radius", (int, float), label)
+        if not 0 < radius < 5:
+            raise DataFileError(f"{label}: radius must be in (0, 5)")
         choices = []
         for j, c in enumerate(require(e, "choices", list, label)):
             where_c = f"{label}: choice #{j + 1}"
@@ -199,7 +199,13 @@ def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = FILE_NAM
                                   str(c.get("description", ""))))
         if len(choices) < 2 or len({c.name for c in choices}) != len(choices):
             raise DataFileError(f"{label}: needs two or more choices with distinct names")
-        descriptors.append(Descriptor(name, str(e.get("label", name)), features, float(margin), tuple(choices)))
+        protos = np.array([c.prototype for c in choices])
+        gaps = np.linalg.norm(protos[:, None] - protos[None], axis=-1)[np.triu_indices(len(choices), 1)]
+        if radius >= gaps.min() / 2:
+            # a face asked for one choice could then be classified as another
+            raise DataFileError(f"{label}: radius {radius:g} must be under half the smallest distance between "
+                                f"prototypes ({gaps.min() / 2:.3f})")
+        descriptors.append(Descriptor(name, str(e.get("label", name)), features, float(radius), tuple(choices)))
     app = doc.get("appearance")
     if not isinstance(app, dict):
         raise DataFileError(f"{where}: missing [appearance] table")
