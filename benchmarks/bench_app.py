@@ -31,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from browser_session import app_server, launch, move_slider, open_page  # noqa: E402
+from report import print_table  # noqa: E402
 
 TARGET_MS = 300.0
 SLIDERS = ("Nose length", "Mouth width", "Face width", "Chin length", "Eye separation")
@@ -84,11 +85,12 @@ def main() -> None:
             preview.append(timing["preview_ms"])
             view.append(timing["view_ms"])
             page.wait_for_timeout(300)  # a user's pause between moves
-        print(f"{'figure':<46}{'measured':>12}{'target':>12}{'ratio':>8}")
+        rows = []
         for name, values in (("slider -> preview picture", preview), ("slider -> 3D view drawn", view)):
             med, p90 = np.median(values), np.percentile(values, 90)
-            print(f"{name + ' (median)':<46}{med:>9.0f} ms{TARGET_MS:>9.0f} ms{med / TARGET_MS:>8.2f}")
-            print(f"{name + ' (p90)':<46}{p90:>9.0f} ms{'-':>12}{'-':>8}")
+            rows += [(f"{name} (median)", f"{med:.0f} ms", f"<= {TARGET_MS:.0f} ms", f"{med / TARGET_MS:.2f}"),
+                     (f"{name} (p90)", f"{p90:.0f} ms", "-", "-")]
+        print_table(rows)
         print(f"moves timed: {args.moves}; each one keyboard step of a slider (0.5 % of its range)")
         if args.gallery:
             for path in screenshots(context, url, args.gallery):

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from report import print_table
+
 
 def timed(fn, repeat: int) -> list[float]:
     out = []
@@ -82,10 +84,7 @@ def main() -> None:
           f"Python {platform.python_version()}, renderer {os.environ.get('PYOPENGL_PLATFORM')}")
     print(f"one-time setup (data, database of {len(s.database)}, PCA, solves): {setup:.1f} s; "
           f"{len(sets)} faces calibrated, {args.frames} frames rendered")
-    width = max(len(r[0]) for r in rows)
-    print(f"{'figure':<{width}}  {'measured':>12}  {'target':>10}  {'ratio':>6}")
-    for name, value, target, ratio in rows:
-        print(f"{name:<{width}}  {value:>12}  {target:>10}  {ratio:>6}")
+    print_table(rows)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,8 @@ import time
 
 import numpy as np
 
+from report import print_table
+
 #: A slider is met when within this share of its population range.
 ACCURACY = 0.02
 #: "slider change -> new calibrated mesh" target, seconds.
@@ -186,10 +188,7 @@ def main() -> None:
     print(f"one-time setup (data, database of {len(space.database_points)}, PCA, identikit space, calibrator): "
           f"{setup:.1f} s; {studio.model.n_components} PCA components, {len(space.rules.sliders)} sliders; "
           f"seed {args.seed}")
-    width = max(len(r[0]) for r in rows)
-    print(f"{'figure':<{width}}  {'measured':>12}  {'target':>10}  {'ratio':>6}")
-    for name, value, target, ratio in rows:
-        print(f"{name:<{width}}  {value:>12}  {target:>10}  {ratio:>6}")
+    print_table(rows)
 
 
 if __name__ == "__main__":

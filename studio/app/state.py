@@ -33,13 +33,13 @@ def studio() -> Studio:
     return s
 
 
-@st.cache_resource(max_entries=256, show_spinner=False)
+@st.cache_resource(max_entries=64, show_spinner=False)  # ~1.5 MB per face
 def identikit_face(positions: tuple, categories: tuple, appearance: Appearance) -> Face:
     """An identikit face for a request (shared by sessions; a face is immutable)."""
     return studio().identikit(positions=dict(positions), categories=dict(categories), appearance=appearance)
 
 
-@st.cache_resource(max_entries=16, show_spinner=False)
+@st.cache_resource(max_entries=6, show_spinner=False)  # up to 16 faces each
 def random_crowd(seed: int, sigma: float, count: int) -> list[Face]:
     return studio().random_faces(count, seed=seed, sigma=sigma)
 

@@ -13,7 +13,7 @@ THUMB = 192  #: crowd thumbnail size, pixels
 MAX_SEED = 2**31 - 1
 
 
-@st.cache_resource(max_entries=16, show_spinner="Making the crowd…")
+@st.cache_resource(max_entries=6, show_spinner="Making the crowd…")
 def _sheet(seed: int, sigma: float, count: int):
     faces = state.random_crowd(seed, sigma, count)
     columns = 2 if count == 4 else (3 if count == 9 else 4)
