@@ -127,3 +127,15 @@ def test_draft_frames_match_antialiased_ones(mesh):
     diff = np.abs(smooth - draft).max(axis=2)
     assert (diff > 0).any()  # the edges really changed
     assert (diff > 40).mean() < 0.02 and np.abs(smooth - draft).mean() < 1.5
+
+
+def test_pupils_are_dark_on_every_face(studio):
+    # Regression: on about one face in four the eye-socket skin behind the
+    # eyeball showed skin-coloured through the pupil opening.
+    ids = studio.feature_points.ids
+    pupils = [ids.index("3.5"), ids.index("3.6")]
+    for face in studio.random_faces(40, seed=11, sigma=3.0):
+        r = studio.renderer.render(face.vertices, "front", 512)
+        px, _ = r.project(studio.feature_points.positions(face.vertices)[pupils])
+        for x, y in np.round(px).astype(int):
+            assert r.color[y - 1:y + 2, x - 1:x + 2].mean() < 60, face.name

@@ -40,6 +40,8 @@ class EyeStyle:
     iris_inner_color: tuple[float, float, float]
     pupil_color: tuple[float, float, float]
     limbus_color: tuple[float, float, float]
+    socket_groups: tuple[str, ...] = ()  #: the eye sockets' vertex groups (behind the eyeballs)
+    socket_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def _color(value, where: str) -> tuple[float, float, float]:
@@ -182,6 +184,8 @@ def load_materials(path: str | None = None) -> tuple[dict[str, MaterialStyle], E
         iris_inner_color=_color(eye.get("iris_inner_color"), where),
         pupil_color=_color(eye.get("pupil_color"), where),
         limbus_color=_color(eye.get("limbus_color"), where),
+        socket_groups=tuple(require(eye, "socket_groups", list, where)),
+        socket_color=_color(eye.get("socket_color"), where),
     )
     if not 0 < eye_style.pupil_deg < eye_style.iris_deg < 90:
         raise DataFileError(f"{where}: need 0 < pupil_deg < iris_deg < 90")

@@ -106,6 +106,8 @@ def vertex_colors(mesh: GenericMesh, fdps: FeaturePointSet, skin_color=None, iri
     colors[face] = colors[face] * (1 - cover) + np.array(brow.color) * cover
     inside = mesh.group_indices(cavity.groups)
     colors[inside] *= cavity_factor(rest[inside], points, fdps, cavity)[:, None]
+    _, eye = load_materials()
+    colors[mesh.group_indices(eye.socket_groups)] = eye.socket_color
     for ball, rgb in painted_eyes(mesh, fdps, iris_color).values():
         colors[ball] = rgb
     return colors
