@@ -139,3 +139,19 @@ def test_pupils_are_dark_on_every_face(studio):
         px, _ = r.project(studio.feature_points.positions(face.vertices)[pupils])
         for x, y in np.round(px).astype(int):
             assert r.color[y - 1:y + 2, x - 1:x + 2].mean() < 60, face.name
+
+
+def test_a_dropped_renderer_does_not_break_the_others(mesh, fdps):
+    # pyrender's EGL clean-up terminates the shared display: a renderer that is
+    # garbage-collected (a Studio dropped by a cache) must not take the others' contexts.
+    import gc
+
+    from studio.render.renderer import FaceRenderer
+
+    keep = FaceRenderer(mesh, fdps)
+    before = keep.render(mesh.vertices, "front", 96).color
+    dropped = FaceRenderer(mesh, fdps)
+    dropped.render(mesh.vertices, "front", 96)
+    del dropped
+    gc.collect()
+    np.testing.assert_array_equal(keep.render(mesh.vertices, "front", 96).color, before)

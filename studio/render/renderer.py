@@ -163,11 +163,15 @@ class FaceRenderer:
 
     _lock = threading.Lock()
     _executor: ThreadPoolExecutor | None = None
+    # Offscreen renderers (GL contexts) by (width, height, antialias), shared by
+    # every FaceRenderer and never freed: pyrender's EGL clean-up terminates
+    # the process-wide EGL display, so one renderer garbage-collected (e.g.
+    # with a Studio dropped by a Streamlit cache) broke every other context.
+    _offscreen: dict[tuple[int, int, bool], object] = {}
 
     def __init__(self, mesh: GenericMesh | None = None, fdps: FeaturePointSet | None = None):
         self._mesh = mesh or load_generic_mesh()
         self._fdps = fdps or load_feature_points()
-        self._renderers: dict[tuple[int, int], object] = {}
         self._scenes: dict[tuple, tuple] = {}
 
     @cached_property
@@ -267,10 +271,10 @@ class FaceRenderer:
 
         _multisampling.install()
         key = (width, height, antialias)
-        if key not in self._renderers:
-            self._renderers[key] = pyrender.OffscreenRenderer(width, height)
+        if key not in self._offscreen:
+            self._offscreen[key] = pyrender.OffscreenRenderer(width, height)
         _multisampling.samples = 4 if antialias else 0  # read when its framebuffer is made
-        return self._renderers[key]
+        return self._offscreen[key]
 
     def _render_here(self, vertices, view, size, skin_color, iris_color, only, cut_above_y,
                      antialias=True, brow_thickness=1.0) -> RenderResult:
