@@ -108,13 +108,13 @@ def open_page(context, url: str):
 
 
 def viewer_state(page) -> dict:
-    """The 3D view's counters (``window.faceViewer`` in its frame)."""
+    """The 3D view's counters (``window.faceViewer`` in its frame), once it has drawn a mesh."""
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         for frame in page.frames:
             if "face_viewer" in frame.url:
                 state = frame.evaluate("() => window.faceViewer || null")
-                if state:
+                if state and state["updates"] >= 1:
                     return state
         page.wait_for_timeout(200)
     raise RuntimeError("the page has no 3D view frame")
