@@ -111,3 +111,16 @@ IDENTIKIT_FD_STEP = 1e-4
 #: 1/2 |z|^2: a miss of 1 % of a range costs as much as about 1.4 SD.
 IDENTIKIT_SOFT_WEIGHT = 1e4
 
+
+# --- single-photo fit (studio/photo/fit.py) ----------------------------------
+#: Alternations of camera, contour and shape solves.
+PHOTO_FIT_ITERATIONS = 6
+#: Ridge weight on the ICT identity weights (their prior is N(0, 1)), in units
+#: of one landmark's noise: 1 means one SD of a mode costs as much as one
+#: landmark off by its noise.
+PHOTO_IDENTITY_PRIOR = 1.0
+#: L2 weight on expression weights (0..1) in the same units: expressions are
+#: rarer than identity variation and trade against it.
+PHOTO_EXPRESSION_PRIOR = 2.0
+#: Height of the rows in which the face's outline is sought (mm of the generic face).
+PHOTO_CONTOUR_ROW_MM = 2.0

@@ -1,0 +1,282 @@
+"""Fit the ICT face model to 68 image landmarks: scaled-orthographic camera,
+identity and expression weights (after the bilinear single-image paper; eos
+uses the same alternation).
+
+Each iteration
+
+1. estimates the camera from the current 3D landmarks (an affine least-squares
+   camera made a scaled rotation, as in Hartley & Zisserman's "gold standard"
+   affine estimate),
+2. re-chooses the jaw-contour correspondences: a photo's contour landmarks
+   (0-16 but the chin, 8) lie on the face's outline, which moves over the
+   skin as the head turns, so each takes the nearest outline vertex (the
+   outermost of each row of a band of cheek and jaw skin) on its side,
+3. solves identity (ridge prior, N(0, 1) weights) and expression weights
+   (bounded 0..1, a small L2 prior) for that camera, by one bounded linear
+   least-squares problem.
+
+Arrays in, arrays out; pixels with y down; model millimetres with +x the
+subject's left, +y up, +z out of the face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..constants import PHOTO_CONTOUR_ROW_MM, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS, PHOTO_IDENTITY_PRIOR
+from ..errors import StudioError
+from ..generic.mesh import GenericMesh
+
+JAW = tuple(k for k in range(17) if k != 8)  #: sliding contour landmarks (the chin stays fixed)
+
+
+class LandmarkModel:
+    """The ICT model restricted to its 68 landmarks and a jaw-contour band.
+
+    Parameters
+    ----------
+    mesh : GenericMesh
+    identity_modes : int
+        How many identity modes the fit uses (the first, largest ones).
+    """
+
+    def __init__(self, mesh: GenericMesh, identity_modes: int = 60):
+        self.mesh = mesh
+        self.landmarks = mesh.landmarks68.astype(np.int64)
+        self.n_id = min(int(identity_modes), mesh.n_modes)
+        v = mesh.vertices
+        face = np.arange(*mesh.groups["face"])
+        lm = v[self.landmarks]
+        # the contour band: face skin between the jaw line and the eyes, outside the mouth and nose
+        eye_y = lm[[36, 45], 1].mean()
+        chin_y = lm[8, 1]
+        width = abs(lm[0, 0] - lm[16, 0])
+        # in front of the ears (the outline a photo's contour follows is cheek and jaw, not ear)
+        front = (v[face, 2] > lm[[0, 16], 2].mean() - 15.0) & (np.abs(v[face, 0]) < 0.5 * width + 8.0)
+        band = face[(v[face, 1] < eye_y) & (v[face, 1] > chin_y - 5.0) & (np.abs(v[face, 0]) > 0.12 * width) & front]
+        self.band = band
+        self.band_side = np.sign(v[band, 0])  # +1 the subject's left
+        # rows of the band (by height), per side: the outline is sought row by row
+        row = np.floor((v[band, 1] - v[band, 1].min()) / PHOTO_CONTOUR_ROW_MM).astype(int)
+        self.band_rows_of = {side: [np.flatnonzero((row == r) & (self.band_side == side))
+                                    for r in np.unique(row)
+                                    if ((row == r) & (self.band_side == side)).any()]
+                             for side in (-1, 1)}
+
+    def rows(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mean positions (n, 3), identity basis (n, 3, I) and expression basis (n, 3, E) of vertices."""
+        ids = self.mesh.identity_deltas[: self.n_id, vertices].transpose(1, 2, 0).astype(np.float64)
+        ex = self.expression_deltas[:, vertices].transpose(1, 2, 0).astype(np.float64)
+        return self.mesh.vertices[vertices], ids, ex
+
+    @cached_property
+    def landmark_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.rows(self.landmarks)
+
+    @cached_property
+    def band_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.rows(self.band)
+
+    @cached_property
+    def expression_deltas(self) -> np.ndarray:
+        return self.mesh.expression_deltas
+
+    @cached_property
+    def n_ex(self) -> int:
+        return int(self.expression_deltas.shape[0])
+
+
+@dataclass(frozen=True)
+class PhotoFit:
+    """A fitted camera, identity and expression.
+
+    Attributes
+    ----------
+    scale : float
+        Pixels per millimetre.
+    rotation : (3, 3) float
+        Model to camera (camera x right, y up, z towards the viewer).
+    translation : (2,) float
+        Image position (pixels, y down) of the model origin.
+    identity : (M,) float
+        ICT identity weights (all modes; those not fitted are 0).
+    expression : (E,) float
+        ICT expression weights, 0..1.
+    landmarks : (68, 2) float
+        The given landmarks, pixels.
+    reprojected : (68, 2) float
+        The fitted model's landmarks in the image, pixels.
+    vertices68 : (68,) int
+        The model vertex each landmark was matched to (contour ones slide).
+    iterations : int
+    """
+
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    identity: np.ndarray
+    expression: np.ndarray
+    landmarks: np.ndarray
+    reprojected: np.ndarray
+    vertices68: np.ndarray
+    iterations: int
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) model millimetres -> (n, 2) pixels."""
+        cam = points @ self.rotation.T
+        return np.c_[cam[:, 0], -cam[:, 1]] * self.scale + self.translation
+
+    @property
+    def yaw_pitch_roll_deg(self) -> tuple[float, float, float]:
+        r = self.rotation
+        yaw = np.degrees(np.arcsin(np.clip(r[0, 2], -1, 1)))
+        pitch = np.degrees(np.arctan2(-r[1, 2], r[2, 2]))
+        roll = np.degrees(np.arctan2(-r[0, 1], r[0, 0]))
+        return float(yaw), float(pitch), float(roll)
+
+
+def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, contour: np.ndarray) -> np.ndarray:
+    """Band vertex (index into ``model.band``) for each sliding contour landmark.
+
+    The outline of the face in the image is, row by row of the band, its
+    outermost vertex on each side; each contour landmark takes the nearest
+    outline vertex on its side (landmarks 0-7 are on the subject's right).
+
+    Parameters
+    ----------
+    band_pixels : (B, 2) float
+        The band's vertices in the image.
+    contour : (16, 2) float
+        Landmarks 0-7 and 9-16, pixels.
+    """
+    out = np.empty(len(contour), dtype=np.int64)
+    outline = {}
+    for side in (-1, 1):
+        rows = model.band_rows_of[side]
+        u = band_pixels[:, 0]
+        # outermost per row: smallest image x on the subject's right, largest on the left
+        best = [r[np.argmin(u[r])] if side < 0 else r[np.argmax(u[r])] for r in rows]
+        outline[side] = np.array(best)
+    for n, point in enumerate(contour):
+        side = -1 if n < 8 else 1
+        cand = outline[side]
+        out[n] = cand[np.argmin(np.linalg.norm(band_pixels[cand] - point, axis=1))]
+    return out
+
+
+def _camera(model_points: np.ndarray, image_points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Scaled orthographic camera from 3D-2D pairs: (scale, rotation, translation)."""
+    uv = np.c_[image_points[:, 0], -image_points[:, 1]]  # y up
+    a = np.c_[model_points, np.ones(len(model_points))]
+    try:
+        p, *_ = np.linalg.lstsq(a, uv, rcond=None)  # (4, 2) affine camera
+    except np.linalg.LinAlgError as exc:
+        raise StudioError(f"the landmarks do not determine a camera ({exc})") from None
+    m = p[:3].T  # (2, 3)
+    r1, r2 = m[0], m[1]
+    s = 0.5 * (np.linalg.norm(r1) + np.linalg.norm(r2))
+    # nearest rotation to the stacked rows (SVD), third row by the cross product
+    u, _, vt = np.linalg.svd(np.vstack([r1, r2]) / max(s, 1e-12), full_matrices=False)
+    rows = u @ vt
+    rot = np.vstack([rows, np.cross(rows[0], rows[1])])
+    if np.linalg.det(rot) < 0:
+        rot[2] *= -1
+    t = uv.mean(axis=0) - s * (model_points @ rot[:2].T).mean(axis=0)
+    return float(s), rot, np.array([t[0], -t[1]])
+
+
+def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int = PHOTO_FIT_ITERATIONS,
+                  sigma_px: float | None = None) -> PhotoFit:
+    """Fit camera, identity and expression to 68 landmarks.
+
+    Parameters
+    ----------
+    model : LandmarkModel
+    landmarks : (68, 2) float
+        Pixels, y down (iBUG 68-point order).
+    iterations : int
+    sigma_px : float, optional
+        Landmark noise in pixels, which weighs the data against the priors;
+        default 2 % of the outer-eye-corner distance.
+
+    Returns
+    -------
+    PhotoFit
+    """
+    x = np.asarray(landmarks, dtype=np.float64)
+    if x.shape != (68, 2) or not np.isfinite(x).all():
+        raise StudioError(f"landmarks must be 68 finite (x, y) pairs, not shape {x.shape}")
+    iod = float(np.linalg.norm(x[36] - x[45]))
+    if iod < 2.0:
+        raise StudioError("the landmarks' eye corners coincide: not a face")
+    sigma = 0.02 * iod if sigma_px is None else float(sigma_px)
+    verts = model.landmarks.copy()
+    mean, ids, ex = (a.copy() for a in model.landmark_rows)
+    band_mean, band_ids, band_ex = model.band_rows
+    alpha = np.zeros(model.n_id)
+    beta = np.zeros(model.n_ex)
+    n_id, n_ex = model.n_id, model.n_ex
+    for it in range(iterations):
+        shape = mean + ids @ alpha + ex @ beta
+        s, rot, t = _camera(shape, x)
+        # contour: the nearest silhouette vertex of the band on each landmark's side
+        proj = _project(band_mean + band_ids @ alpha + band_ex @ beta, s, rot, t)
+        for k, j in zip(JAW, contour_matches(model, proj, x[list(JAW)])):
+            verts[k] = model.band[j]
+            mean[k], ids[k], ex[k] = band_mean[j], band_ids[j], band_ex[j]
+        # linear solve for identity and expression with this camera
+        p2 = s * np.vstack([rot[0], -rot[1]])  # (2, 3): model -> pixel offsets
+        a_id = np.einsum("ij,njk->nik", p2, ids).reshape(-1, n_id)
+        a_ex = np.einsum("ij,njk->nik", p2, ex).reshape(-1, n_ex)
+        b = (x - t - mean @ p2.T).reshape(-1)
+        a = np.c_[a_id, a_ex] / sigma
+        prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex, PHOTO_EXPRESSION_PRIOR ** 2)]
+        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ (b / sigma), n_id)
+        alpha, beta = sol[:n_id], sol[n_id:]
+    shape = mean + ids @ alpha + ex @ beta
+    s, rot, t = _camera(shape, x)
+    identity = np.zeros(model.mesh.n_modes)
+    identity[:n_id] = alpha
+    return PhotoFit(s, rot, t, identity, beta, x, _project(shape, s, rot, t), verts, iterations)
+
+
+def _bounded_ridge(h: np.ndarray, g: np.ndarray, free: int, passes: int = 8) -> np.ndarray:
+    """argmin x'Hx/2 - g'x with x[free:] in [0, 1]: an active-set loop on the
+    normal equations (the problem is small, so this is far faster than a
+    general bounded solver)."""
+    n = len(g)
+    fixed = np.zeros(n, dtype=bool)
+    value = np.zeros(n)
+    x = np.zeros(n)
+    for _ in range(passes):
+        keep = ~fixed
+        rhs = g[keep] - h[np.ix_(keep, fixed)] @ value[fixed]
+        try:
+            x[keep] = np.linalg.solve(h[np.ix_(keep, keep)], rhs)
+        except np.linalg.LinAlgError as exc:
+            raise StudioError(f"the landmark fit is singular ({exc})") from None
+        x[fixed] = value[fixed]
+        low = (x[free:] < 0) & keep[free:]
+        high = (x[free:] > 1) & keep[free:]
+        # release bounds the gradient pulls away from
+        grad = g - h @ x
+        release = fixed.copy()
+        release[:free] = False
+        release[free:] &= ((value[free:] == 0) & (grad[free:] > 0)) | ((value[free:] == 1) & (grad[free:] < 0))
+        if not low.any() and not high.any() and not release.any():
+            break
+        idx = np.flatnonzero(low) + free
+        fixed[idx], value[idx] = True, 0.0
+        idx = np.flatnonzero(high) + free
+        fixed[idx], value[idx] = True, 1.0
+        fixed[release] = False
+    x[free:] = np.clip(x[free:], 0.0, 1.0)
+    return x
+
+
+def _project(points: np.ndarray, s: float, rot: np.ndarray, t: np.ndarray) -> np.ndarray:
+    cam = points @ rot.T
+    return np.c_[cam[:, 0], -cam[:, 1]] * s + t
