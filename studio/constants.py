@@ -114,13 +114,19 @@ IDENTIKIT_SOFT_WEIGHT = 1e4
 
 # --- single-photo fit (studio/photo/fit.py) ----------------------------------
 #: Alternations of camera, contour and shape solves.
-PHOTO_FIT_ITERATIONS = 6
+PHOTO_FIT_ITERATIONS = 8
 #: Ridge weight on the ICT identity weights (their prior is N(0, 1)), in units
 #: of one landmark's noise: 1 means one SD of a mode costs as much as one
 #: landmark off by its noise.
 PHOTO_IDENTITY_PRIOR = 1.0
+#: The fit keeps each identity weight within ±this many SD (the database's
+#: and the random generator's range): a photo never makes an implausible head.
+PHOTO_IDENTITY_LIMIT = 4.0
 #: L2 weight on expression weights (0..1) in the same units: expressions are
-#: rarer than identity variation and trade against it.
-PHOTO_EXPRESSION_PRIOR = 2.0
+#: rarer than identity variation and trade against it. (1, 4) with 1 % noise
+#: was best of a small grid on the synthetic test and the four annotated photos.
+PHOTO_EXPRESSION_PRIOR = 4.0
+#: Landmark noise assumed by the fit, as a share of the outer-eye-corner distance.
+PHOTO_LANDMARK_NOISE = 0.015
 #: Height of the rows in which the face's outline is sought (mm of the generic face).
 PHOTO_CONTOUR_ROW_MM = 2.0

@@ -26,7 +26,8 @@ from functools import cached_property
 
 import numpy as np
 
-from ..constants import PHOTO_CONTOUR_ROW_MM, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS, PHOTO_IDENTITY_PRIOR
+from ..constants import (PHOTO_CONTOUR_ROW_MM, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS, PHOTO_IDENTITY_LIMIT,
+                         PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE)
 from ..errors import StudioError
 from ..generic.mesh import GenericMesh
 
@@ -112,6 +113,8 @@ class PhotoFit:
     vertices68 : (68,) int
         The model vertex each landmark was matched to (contour ones slide).
     iterations : int
+    focal_px : float or None
+        Focal length of the perspective camera (None: scaled orthographic).
     """
 
     scale: float
@@ -123,11 +126,12 @@ class PhotoFit:
     reprojected: np.ndarray
     vertices68: np.ndarray
     iterations: int
+    focal_px: float | None = None
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """(n, 3) model millimetres -> (n, 2) pixels."""
-        cam = points @ self.rotation.T
-        return np.c_[cam[:, 0], -cam[:, 1]] * self.scale + self.translation
+        c = _magnification(points, self.scale, self.rotation, self.focal_px)
+        return _project(points, self.scale, self.rotation, self.translation, c)
 
     @property
     def yaw_pitch_roll_deg(self) -> tuple[float, float, float]:
@@ -189,7 +193,7 @@ def _camera(model_points: np.ndarray, image_points: np.ndarray) -> tuple[float, 
 
 
 def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int = PHOTO_FIT_ITERATIONS,
-                  sigma_px: float | None = None) -> PhotoFit:
+                  sigma_px: float | None = None, focal_px: float | None = None) -> PhotoFit:
     """Fit camera, identity and expression to 68 landmarks.
 
     Parameters
@@ -200,7 +204,10 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     iterations : int
     sigma_px : float, optional
         Landmark noise in pixels, which weighs the data against the priors;
-        default 2 % of the outer-eye-corner distance.
+        default ``PHOTO_LANDMARK_NOISE`` of the outer-eye-corner distance.
+    focal_px : float, optional
+        The camera's focal length in pixels, for a perspective camera (near
+        faces look rounder); None fits a scaled orthographic camera.
 
     Returns
     -------
@@ -212,41 +219,58 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     iod = float(np.linalg.norm(x[36] - x[45]))
     if iod < 2.0:
         raise StudioError("the landmarks' eye corners coincide: not a face")
-    sigma = 0.02 * iod if sigma_px is None else float(sigma_px)
+    sigma = PHOTO_LANDMARK_NOISE * iod if sigma_px is None else float(sigma_px)
     verts = model.landmarks.copy()
     mean, ids, ex = (a.copy() for a in model.landmark_rows)
     band_mean, band_ids, band_ex = model.band_rows
     alpha = np.zeros(model.n_id)
     beta = np.zeros(model.n_ex)
     n_id, n_ex = model.n_id, model.n_ex
-    for it in range(iterations):
+    # identity within the population's ±PHOTO_IDENTITY_LIMIT SD; expressions 0..1
+    lo = np.r_[np.full(n_id, -PHOTO_IDENTITY_LIMIT), np.zeros(n_ex)]
+    hi = np.r_[np.full(n_id, PHOTO_IDENTITY_LIMIT), np.ones(n_ex)]
+    c = np.ones(68)  # perspective magnification per landmark (1: scaled orthographic)
+    t = x.mean(axis=0)
+    for _ in range(iterations):
         shape = mean + ids @ alpha + ex @ beta
-        s, rot, t = _camera(shape, x)
-        # contour: the nearest silhouette vertex of the band on each landmark's side
-        proj = _project(band_mean + band_ids @ alpha + band_ex @ beta, s, rot, t)
+        s, rot, t = _camera(shape, t + (x - t) / c[:, None])
+        c = _magnification(shape, s, rot, focal_px)
+        # contour: the nearest outline vertex of the band on each landmark's side
+        band = band_mean + band_ids @ alpha + band_ex @ beta
+        proj = _project(band, s, rot, t, _magnification(band, s, rot, focal_px))
         for k, j in zip(JAW, contour_matches(model, proj, x[list(JAW)])):
             verts[k] = model.band[j]
             mean[k], ids[k], ex[k] = band_mean[j], band_ids[j], band_ex[j]
         # linear solve for identity and expression with this camera
         p2 = s * np.vstack([rot[0], -rot[1]])  # (2, 3): model -> pixel offsets
-        a_id = np.einsum("ij,njk->nik", p2, ids).reshape(-1, n_id)
-        a_ex = np.einsum("ij,njk->nik", p2, ex).reshape(-1, n_ex)
-        b = (x - t - mean @ p2.T).reshape(-1)
+        a_id = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ids)).reshape(-1, n_id)
+        a_ex = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ex)).reshape(-1, n_ex)
+        b = (x - t - c[:, None] * (mean @ p2.T)).reshape(-1)
         a = np.c_[a_id, a_ex] / sigma
         prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex, PHOTO_EXPRESSION_PRIOR ** 2)]
-        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ (b / sigma), n_id)
+        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ (b / sigma), lo, hi)
         alpha, beta = sol[:n_id], sol[n_id:]
     shape = mean + ids @ alpha + ex @ beta
-    s, rot, t = _camera(shape, x)
+    s, rot, t = _camera(shape, t + (x - t) / c[:, None])
+    c = _magnification(shape, s, rot, focal_px)
     identity = np.zeros(model.mesh.n_modes)
     identity[:n_id] = alpha
-    return PhotoFit(s, rot, t, identity, beta, x, _project(shape, s, rot, t), verts, iterations)
+    return PhotoFit(s, rot, t, identity, beta, x, _project(shape, s, rot, t, c), verts, iterations,
+                    None if focal_px is None else float(focal_px))
 
 
-def _bounded_ridge(h: np.ndarray, g: np.ndarray, free: int, passes: int = 8) -> np.ndarray:
-    """argmin x'Hx/2 - g'x with x[free:] in [0, 1]: an active-set loop on the
-    normal equations (the problem is small, so this is far faster than a
-    general bounded solver)."""
+def _magnification(points: np.ndarray, s: float, rot: np.ndarray, focal_px: float | None) -> np.ndarray:
+    """Perspective magnification of each point relative to the model origin's depth."""
+    if focal_px is None:
+        return np.ones(len(points))
+    z = points @ rot[2]  # towards the camera
+    return 1.0 / np.maximum(1.0 - s * z / focal_px, 0.2)
+
+
+def _bounded_ridge(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, passes: int = 10) -> np.ndarray:
+    """argmin x'Hx/2 - g'x with lo <= x <= hi: an active-set loop on the normal
+    equations (the problem is small, so this is far faster than a general
+    bounded solver)."""
     n = len(g)
     fixed = np.zeros(n, dtype=bool)
     value = np.zeros(n)
@@ -259,24 +283,18 @@ def _bounded_ridge(h: np.ndarray, g: np.ndarray, free: int, passes: int = 8) -> 
         except np.linalg.LinAlgError as exc:
             raise StudioError(f"the landmark fit is singular ({exc})") from None
         x[fixed] = value[fixed]
-        low = (x[free:] < 0) & keep[free:]
-        high = (x[free:] > 1) & keep[free:]
-        # release bounds the gradient pulls away from
-        grad = g - h @ x
-        release = fixed.copy()
-        release[:free] = False
-        release[free:] &= ((value[free:] == 0) & (grad[free:] > 0)) | ((value[free:] == 1) & (grad[free:] < 0))
+        low, high = keep & (x < lo), keep & (x > hi)
+        grad = g - h @ x  # release bounds the gradient pulls away from
+        release = fixed & (((value == lo) & (grad > 0)) | ((value == hi) & (grad < 0)))
         if not low.any() and not high.any() and not release.any():
             break
-        idx = np.flatnonzero(low) + free
-        fixed[idx], value[idx] = True, 0.0
-        idx = np.flatnonzero(high) + free
-        fixed[idx], value[idx] = True, 1.0
+        fixed[low], value[low] = True, lo[low]
+        fixed[high], value[high] = True, hi[high]
         fixed[release] = False
-    x[free:] = np.clip(x[free:], 0.0, 1.0)
-    return x
+    return np.clip(x, lo, hi)
 
 
-def _project(points: np.ndarray, s: float, rot: np.ndarray, t: np.ndarray) -> np.ndarray:
+def _project(points: np.ndarray, s: float, rot: np.ndarray, t: np.ndarray, c: np.ndarray | None = None) -> np.ndarray:
     cam = points @ rot.T
-    return np.c_[cam[:, 0], -cam[:, 1]] * s + t
+    uv = np.c_[cam[:, 0], -cam[:, 1]] * s
+    return (uv if c is None else uv * c[:, None]) + t
