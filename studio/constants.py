@@ -123,10 +123,15 @@ PHOTO_IDENTITY_PRIOR = 1.0
 #: and the random generator's range): a photo never makes an implausible head.
 PHOTO_IDENTITY_LIMIT = 4.0
 #: L2 weight on expression weights (0..1) in the same units: expressions are
-#: rarer than identity variation and trade against it. (1, 4) with 1 % noise
-#: was best of a small grid on the synthetic test and the four annotated photos.
+#: rarer than identity variation and trade against it. Priors (1, 4), noise
+#: 1.5 % and the ±4 SD bound were chosen on a small grid over the synthetic
+#: test and the four annotated photos (1 % noise fits the photos closer but
+#: with identity weights far outside the population).
 PHOTO_EXPRESSION_PRIOR = 4.0
 #: Landmark noise assumed by the fit, as a share of the outer-eye-corner distance.
 PHOTO_LANDMARK_NOISE = 0.015
 #: Height of the rows in which the face's outline is sought (mm of the generic face).
 PHOTO_CONTOUR_ROW_MM = 2.0
+#: Photos larger than this many megapixels are refused before decoding (a
+#: guard against decompression bombs; a 50 MP camera photo is fine).
+PHOTO_MAX_MEGAPIXELS = 50.0

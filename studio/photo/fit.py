@@ -142,7 +142,8 @@ class PhotoFit:
         return float(yaw), float(pitch), float(roll)
 
 
-def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, contour: np.ndarray) -> np.ndarray:
+def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, contour: np.ndarray,
+                    across: np.ndarray) -> np.ndarray:
     """Band vertex (index into ``model.band``) for each sliding contour landmark.
 
     The outline of the face in the image is, row by row of the band, its
@@ -155,13 +156,18 @@ def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, contour: np
         The band's vertices in the image.
     contour : (16, 2) float
         Landmarks 0-7 and 9-16, pixels.
+    across : (2,) float
+        Image direction of the model's +x axis (the subject's left), so that
+        "outermost" turns with the head's roll.
     """
     out = np.empty(len(contour), dtype=np.int64)
     outline = {}
+    d = np.asarray(across, dtype=np.float64)
+    d = d / max(np.linalg.norm(d), 1e-12)
     for side in (-1, 1):
         rows = model.band_rows_of[side]
-        u = band_pixels[:, 0]
-        # outermost per row: smallest image x on the subject's right, largest on the left
+        u = band_pixels @ d
+        # outermost per row: least along `across` on the subject's right, most on the left
         best = [r[np.argmin(u[r])] if side < 0 else r[np.argmax(u[r])] for r in rows]
         outline[side] = np.array(best)
     for n, point in enumerate(contour):
@@ -238,7 +244,7 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
         # contour: the nearest outline vertex of the band on each landmark's side
         band = band_mean + band_ids @ alpha + band_ex @ beta
         proj = _project(band, s, rot, t, _magnification(band, s, rot, focal_px))
-        for k, j in zip(JAW, contour_matches(model, proj, x[list(JAW)])):
+        for k, j in zip(JAW, contour_matches(model, proj, x[list(JAW)], np.array([rot[0, 0], -rot[1, 0]]))):
             verts[k] = model.band[j]
             mean[k], ids[k], ex[k] = band_mean[j], band_ids[j], band_ex[j]
         # linear solve for identity and expression with this camera

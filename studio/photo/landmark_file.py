@@ -1,0 +1,161 @@
+"""68-point landmark files a user brings: iBUG ``.pts`` and JSON.
+
+Pixel convention everywhere in the studio: x to the right, y down, the centre
+of the top-left pixel at (0, 0). iBUG ``.pts`` files count from 1 (the centre
+of the top-left pixel is (1, 1)), so 1 is subtracted on reading and added on
+writing.
+
+JSON (``format = "face-studio-landmarks"``, ``format_version = 1``)::
+
+    {"format": "face-studio-landmarks", "format_version": 1,
+     "convention": "pixels, x right, y down, top-left pixel centre at (0, 0)",
+     "points": [[x, y], ... 68 pairs in iBUG order]}
+
+Menpo's LJSON (version 2 or 3, points stored as (y, x)) is read too.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataFileError, StudioError
+
+FORMAT = "face-studio-landmarks"
+FORMAT_VERSION = 1
+CONVENTION = "pixels, x right, y down, top-left pixel centre at (0, 0)"
+N_POINTS = 68
+MAX_BYTES = 1 << 20
+
+
+def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | None = None,
+                   name: str | None = None) -> np.ndarray:
+    """Read 68 landmarks.
+
+    Parameters
+    ----------
+    source : path or bytes
+        A ``.pts`` or ``.json`` file (by its name; bytes need ``name``).
+    image_size : (width, height), optional
+        When given, every point must lie within the image.
+
+    Returns
+    -------
+    (68, 2) float
+        Pixels, the studio's convention.
+    """
+    if isinstance(source, (bytes, bytearray)):
+        name = name or "landmarks"
+        raw = bytes(source)
+    else:
+        path = Path(source)
+        name = name or path.name
+        try:
+            if path.stat().st_size > MAX_BYTES:
+                raise DataFileError(f"{name}: far too large for a landmarks file")
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            raise DataFileError(f"landmarks file not found: {path}") from None
+        except IsADirectoryError:
+            raise DataFileError(f"{path} is a folder, not a landmarks file") from None
+    if len(raw) > MAX_BYTES:
+        raise DataFileError(f"{name}: far too large for a landmarks file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise DataFileError(f"{name}: not UTF-8 text") from None
+    if not text.strip():
+        raise DataFileError(f"{name}: empty file")
+    if name.lower().endswith(".pts"):
+        points = _parse_pts(text, name)
+    elif name.lower().endswith((".json", ".ljson")):
+        points = _parse_json(text, name)
+    else:
+        raise DataFileError(f"{name}: landmarks must be a .pts or .json file")
+    return check_landmarks(points, image_size, name)
+
+
+def check_landmarks(points, image_size: tuple[int, int] | None = None, name: str = "landmarks") -> np.ndarray:
+    """Validate a (68, 2) landmark array (count, finite, inside the image)."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise StudioError(f"{name}: landmarks must be (x, y) pairs")
+    if len(p) != N_POINTS:
+        raise StudioError(f"{name}: {len(p)} landmarks; the 68-point scheme needs exactly {N_POINTS}")
+    if not np.isfinite(p).all():
+        raise StudioError(f"{name}: a landmark has a NaN or infinite coordinate")
+    if image_size is not None:
+        w, h = image_size
+        outside = np.flatnonzero((p[:, 0] < -0.5) | (p[:, 0] > w - 0.5) | (p[:, 1] < -0.5) | (p[:, 1] > h - 0.5))
+        if len(outside):
+            raise StudioError(f"{name}: landmark(s) {', '.join(map(str, outside[:6]))} lie outside the "
+                              f"{w}x{h} image")
+    if np.linalg.norm(p[36] - p[45]) < 2.0:
+        raise StudioError(f"{name}: the outer eye corners (36, 45) coincide: not a face")
+    return p
+
+
+def landmarks_document(points: np.ndarray) -> dict:
+    p = check_landmarks(points)
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "convention": CONVENTION,
+            "points": [[round(float(x), 3), round(float(y), 3)] for x, y in p]}
+
+
+def pts_text(points: np.ndarray) -> str:
+    """iBUG ``.pts`` text (1-based)."""
+    p = check_landmarks(points) + 1.0
+    return "version: 1\nn_points: 68\n{\n" + "".join(f"{x:.3f} {y:.3f}\n" for x, y in p) + "}\n"
+
+
+def _parse_pts(text: str, name: str) -> np.ndarray:
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    try:
+        start, end = lines.index("{"), lines.index("}")
+    except ValueError:
+        raise DataFileError(f"{name}: not an iBUG .pts file (no {{ ... }} block)") from None
+    header = {k.strip(): v.strip() for k, _, v in (ln.partition(":") for ln in lines[:start])}
+    rows = []
+    for n, ln in enumerate(lines[start + 1:end], start=1):
+        parts = ln.split()
+        try:
+            x, y = float(parts[0]), float(parts[1])
+        except (IndexError, ValueError):
+            raise DataFileError(f"{name}: point {n} is not two numbers: {ln[:40]!r}") from None
+        rows.append((x - 1.0, y - 1.0))
+    if "n_points" in header and header["n_points"].isdigit() and int(header["n_points"]) != len(rows):
+        raise DataFileError(f"{name}: says n_points {header['n_points']} but lists {len(rows)}")
+    return np.array(rows, dtype=np.float64).reshape(-1, 2)
+
+
+def _parse_json(text: str, name: str) -> np.ndarray:
+    def constant(c):
+        raise ValueError(f"non-finite number {c}")
+    try:
+        doc = json.loads(text, parse_constant=constant)
+    except json.JSONDecodeError as exc:
+        raise DataFileError(f"{name}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
+    except (ValueError, RecursionError) as exc:
+        raise DataFileError(f"{name}: {exc}") from None
+    if not isinstance(doc, dict):
+        raise DataFileError(f"{name}: not a JSON object")
+    if doc.get("format") == FORMAT:
+        if doc.get("format_version") != FORMAT_VERSION:
+            raise DataFileError(f"{name}: unknown format_version {doc.get('format_version')!r}")
+        pts = doc.get("points")
+        swap = False
+    elif "groups" in doc and doc.get("version") in (2, 3):  # menpo LJSON: (y, x)
+        groups = doc["groups"]
+        group = next(iter(groups.values()), None) if isinstance(groups, dict) else None
+        pts = group.get("landmarks", {}).get("points") if isinstance(group, dict) else None
+        swap = True
+    else:
+        raise DataFileError(f"{name}: 'format' must be {FORMAT!r}")
+    if not isinstance(pts, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                                       and math.isfinite(c) for c in p) for p in pts):
+        raise DataFileError(f"{name}: 'points' must be a list of [x, y] numbers")
+    arr = np.array(pts, dtype=np.float64).reshape(-1, 2)
+    return arr[:, ::-1] if swap else arr

@@ -1,0 +1,214 @@
+"""The single-photo generator: reading photos and landmark files, and the
+landmark fit (synthetic faces with known answers)."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from studio.errors import StudioError
+from studio.photo.fit import LandmarkModel, fit_landmarks
+from studio.photo.image import read_photo
+from studio.photo.landmark_file import landmarks_document, pts_text, read_landmarks
+from studio.photo.synthetic import similarity_aligned, synthetic_face
+
+FACE_GROUPS = ("2", "3", "4", "5", "8", "9")
+
+
+@pytest.fixture(scope="module")
+def lmodel(studio):
+    return LandmarkModel(studio.mesh)
+
+
+def _jpeg(img: Image.Image, **kw) -> bytes:
+    buf = io.BytesIO()
+    img.save(buf, format="JPEG", **kw)
+    return buf.getvalue()
+
+
+def _gradient(w=120, h=90, mode="RGB") -> Image.Image:
+    arr = np.zeros((h, w, 3), np.uint8)
+    arr[..., 0] = np.linspace(0, 255, w)[None]
+    arr[..., 1] = np.linspace(0, 255, h)[:, None]
+    return Image.fromarray(arr).convert(mode)
+
+
+# --- photos ---------------------------------------------------------------------
+def test_reads_rgb_grey_cmyk_and_rgba(tmp_path):
+    for mode in ("RGB", "L", "CMYK"):
+        p = read_photo(_jpeg(_gradient(mode=mode)), name=f"x.{mode}.jpg")
+        assert p.pixels.shape == (90, 120, 3) and p.pixels.dtype == np.uint8
+    rgba = _gradient().convert("RGBA")
+    rgba.putalpha(0)  # fully transparent: shown over white
+    buf = io.BytesIO()
+    rgba.save(buf, format="PNG")
+    assert (read_photo(buf.getvalue(), name="a.png").pixels == 255).all()
+
+
+def test_exif_rotation_is_applied():
+    img = _gradient(120, 90)
+    exif = Image.Exif()
+    exif[0x0112] = 6  # rotate 90 degrees clockwise to display
+    p = read_photo(_jpeg(img, exif=exif.tobytes()), name="r.jpg")
+    assert p.size == (90, 120)
+
+
+def test_focal_length_from_exif():
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[41989] = 36  # 36 mm equivalent: focal length = the long side
+    p = read_photo(_jpeg(_gradient(), exif=exif.tobytes()), name="f.jpg")
+    assert p.focal_px == pytest.approx(120.0)
+
+
+def _bomb_png(w: int, h: int) -> bytes:
+    """A PNG that claims w x h pixels (its data is not even there)."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 16)) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize("data, message", [
+    (b"this is not an image", "not an image"),
+    (b"", "not an image"),
+    (_bomb_png(10_000, 6_000), "60 megapixels; photos may have at most 50"),
+    (_bomb_png(100_000, 100_000), "megapixels"),
+])
+def test_bad_photos_are_named(data, message):
+    with pytest.raises(StudioError, match=message):
+        read_photo(data, name="bad.png")
+
+
+def test_truncated_and_tiny_photos():
+    data = _jpeg(_gradient(400, 300))
+    with pytest.raises(StudioError, match="broken or truncated"):
+        read_photo(data[: len(data) // 2], name="cut.jpg")
+    with pytest.raises(StudioError, match="too small"):
+        read_photo(_jpeg(_gradient(20, 20)), name="tiny.jpg")
+
+
+def test_missing_and_folder(tmp_path):
+    with pytest.raises(StudioError, match="not found"):
+        read_photo(tmp_path / "nope.jpg")
+    with pytest.raises(StudioError, match="folder"):
+        read_photo(tmp_path)
+
+
+# --- landmark files ---------------------------------------------------------------
+def _face_points(rng) -> np.ndarray:
+    p = rng.uniform(100, 300, (68, 2))
+    p[36], p[45] = (120, 150), (280, 150)
+    return p
+
+
+def test_pts_and_json_round_trip(tmp_path, rng):
+    p = _face_points(rng)
+    (tmp_path / "a.pts").write_text(pts_text(p))
+    np.testing.assert_allclose(read_landmarks(tmp_path / "a.pts"), p, atol=1e-3)
+    (tmp_path / "a.json").write_text(json.dumps(landmarks_document(p)))
+    np.testing.assert_allclose(read_landmarks(tmp_path / "a.json", image_size=(400, 400)), p, atol=1e-3)
+
+
+def test_pts_counts_from_one(tmp_path):
+    text = "version: 1\nn_points: 68\n{\n" + "".join(f"{1 + k} {11 + k}\n" for k in range(68)) + "}\n"
+    p = read_landmarks(text.encode(), name="x.pts")
+    assert p[0].tolist() == [0.0, 10.0]
+
+
+def test_menpo_ljson_is_y_x(rng):
+    p = _face_points(rng)
+    doc = {"version": 3, "groups": {"LJSON": {"landmarks": {"points": p[:, ::-1].tolist()}}}}
+    np.testing.assert_allclose(read_landmarks(json.dumps(doc).encode(), name="m.ljson"), p)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: pts_text(p).replace("n_points: 68", "n_points: 67").replace(pts_text(p).splitlines()[-2] + "\n", ""),
+     "67"),
+    (lambda p: json.dumps({"format": "face-studio-landmarks", "format_version": 1, "points": p[:67].tolist()}),
+     "67 landmarks"),
+    (lambda p: json.dumps({"format": "face-studio-landmarks", "format_version": 1,
+                           "points": p.tolist()}).replace("[" + json.dumps(p[3].tolist())[1:], "[NaN, 1.0]", 1),
+     "non-finite|NaN"),
+    (lambda p: json.dumps({"format": "face-studio-landmarks", "format_version": 2, "points": p.tolist()}),
+     "format_version"),
+    (lambda p: "{ not json", "malformed JSON|'format' must be"),
+    (lambda p: json.dumps({"format": "face-studio-landmarks", "format_version": 1, "points": (p + 900).tolist()}),
+     "outside the 400x400 image"),
+    (lambda p: pts_text(p).replace("{", "").replace("}", ""), "no \\{"),
+])
+def test_bad_landmark_files(make, message, rng):
+    p = _face_points(rng)
+    text = make(p)
+    name = "bad.pts" if text.startswith("version") else "bad.json"
+    with pytest.raises(StudioError, match=message):
+        read_landmarks(text.encode(), image_size=(400, 400), name=name)
+
+
+def test_landmark_file_kinds(tmp_path):
+    with pytest.raises(StudioError, match=".pts or .json"):
+        read_landmarks(b"1 2", name="x.txt")
+    with pytest.raises(StudioError, match="UTF-8"):
+        read_landmarks(b"\xff\xfe\x00", name="x.pts")
+    with pytest.raises(StudioError, match="not found"):
+        read_landmarks(tmp_path / "none.pts")
+
+
+# --- the fit ------------------------------------------------------------------------
+def test_fit_reproduces_synthetic_faces(studio, lmodel, rng):
+    fdps = studio.feature_points
+    rows = [i for i, pid in enumerate(fdps.ids) if pid.split(".")[0] in FACE_GROUPS]
+    mean_face = fdps.positions(studio.mesh.vertices)[rows]
+    fit_err, base_err, reproj = [], [], []
+    for _ in range(20):
+        s = synthetic_face(lmodel, rng)
+        f = fit_landmarks(lmodel, s.landmarks)
+        true = fdps.positions(s.neutral)[rows]
+        got = fdps.positions(studio.mesh.identity_vertices(f.identity))[rows]
+        fit_err.append(np.linalg.norm(similarity_aligned(got, true) - true, axis=1).mean())
+        base_err.append(np.linalg.norm(similarity_aligned(mean_face, true) - true, axis=1).mean())
+        reproj.append(np.sqrt(((f.reprojected - s.landmarks) ** 2).sum(axis=1).mean()))
+    assert np.mean(reproj) < 3.0  # pixels, with 1 px noise
+    assert np.mean(fit_err) < 1.6  # mm (benchmark: 100 faces, target 1.5)
+    assert np.mean(fit_err) < 0.65 * np.mean(base_err)
+
+
+def test_fit_recovers_the_pose(lmodel, rng):
+    s = synthetic_face(lmodel, rng, noise_px=0.0)
+    f = fit_landmarks(lmodel, s.landmarks)
+    angle = np.degrees(np.arccos(np.clip((np.trace(f.rotation @ s.rotation.T) - 1) / 2, -1, 1)))
+    assert angle < 4.0
+
+
+def test_fit_is_invariant_to_image_rotation_and_shift(lmodel, rng):
+    s = synthetic_face(lmodel, rng)
+    f = fit_landmarks(lmodel, s.landmarks)
+    a = np.radians(25.0)
+    turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    moved = (s.landmarks - 500.0) @ turn.T + np.array([800.0, 300.0])
+    g = fit_landmarks(lmodel, moved)
+    np.testing.assert_allclose(g.identity, f.identity, atol=0.05)
+    np.testing.assert_allclose(g.reprojected, (f.reprojected - 500.0) @ turn.T + np.array([800.0, 300.0]), atol=0.05)
+
+
+def test_fit_keeps_weights_in_range(lmodel, rng):
+    s = synthetic_face(lmodel, rng)
+    noisy = s.landmarks + rng.normal(0, 15.0, s.landmarks.shape)
+    f = fit_landmarks(lmodel, noisy)
+    assert np.abs(f.identity).max() <= 4.0 + 1e-9
+    assert f.expression.min() >= 0.0 and f.expression.max() <= 1.0
+
+
+@pytest.mark.parametrize("points, message", [
+    (np.zeros((67, 2)), "68 finite"),
+    (np.full((68, 2), np.nan), "68 finite"),
+    (np.ones((68, 2)), "coincide"),
+])
+def test_fit_rejects_bad_landmarks(lmodel, points, message):
+    with pytest.raises(StudioError, match=message):
+        fit_landmarks(lmodel, points)
