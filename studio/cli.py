@@ -72,6 +72,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
 
+    p = sub.add_parser("photo", help="a face from one photo (landmarks detected or given)")
+    p.add_argument("image", help="the photo (JPEG, PNG, ...)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--landmarks", help="68-point landmarks (.pts or .json) instead of detecting them")
+    p.add_argument("--face", type=_positive_int, default=None,
+                   help="which detected face, 0 = the largest and most frontal (default)")
+    p.add_argument("--detector", default="mediapipe", help="landmark detector (default mediapipe)")
+    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
+                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
+    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
+
     p = sub.add_parser("app", help="serve the studio app (Streamlit) in the browser")
     p.add_argument("--port", type=_positive_int, default=8501, help="TCP port (default 8501)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
@@ -185,6 +196,13 @@ def run(args: argparse.Namespace) -> int:
         met = asked - len(face.generator["unmet"])
         print(f"identikit face ({face.generator['source']}): {met} of {asked} requests met, Mahalanobis distance "
               f"{face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
+    elif args.command == "photo":
+        face, files = studio.write_photo(args.out, args.image, args.landmarks, args.face, args.detector,
+                                         args.formats, args.size)
+        g = face.generator
+        print(f"photo face from {g['landmarks']} landmarks: reprojection error {g['nme']:.3f} of the eye "
+              f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in g['yaw_pitch_roll_deg'])} deg; "
+              f"wrote {len(files)} files to {args.out}")
     elif args.command == "calibrate":
         face = studio.load_face(args.fdp_file)
         files = face.save(Path(args.out), ("fdp",) + tuple(f for f in args.formats if f != "fdp"), args.size)

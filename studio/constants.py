@@ -121,7 +121,7 @@ PHOTO_FIT_ITERATIONS = 8
 PHOTO_IDENTITY_PRIOR = 1.0
 #: The fit keeps each identity weight within ±this many SD (the database's
 #: and the random generator's range): a photo never makes an implausible head.
-PHOTO_IDENTITY_LIMIT = 4.0
+PHOTO_IDENTITY_LIMIT = 3.0
 #: L2 weight on expression weights (0..1) in the same units: expressions are
 #: rarer than identity variation and trade against it. Priors (1, 4), noise
 #: 1.5 % and the ±4 SD bound were chosen on a small grid over the synthetic
@@ -129,7 +129,12 @@ PHOTO_IDENTITY_LIMIT = 4.0
 #: with identity weights far outside the population).
 PHOTO_EXPRESSION_PRIOR = 4.0
 #: Landmark noise assumed by the fit, as a share of the outer-eye-corner distance.
-PHOTO_LANDMARK_NOISE = 0.015
+PHOTO_LANDMARK_NOISE = 0.02
+#: Trust in the sliding contour landmarks relative to the others: where an
+#: annotator or a detector puts the outline varies most, and at full weight
+#: they pushed identities to the population's edge (photos' identity norm
+#: 10-14 at 1, 6-10 at 0.3, with the same reprojection error).
+PHOTO_CONTOUR_WEIGHT = 0.3
 #: Height of the rows in which the face's outline is sought (mm of the generic face).
 PHOTO_CONTOUR_ROW_MM = 2.0
 #: Photos larger than this many megapixels are refused before decoding (a

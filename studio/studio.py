@@ -238,6 +238,75 @@ class Studio:
         appearance = self.appearance(look.get("skin_tone"), look.get("eye_color"), look.get("eyebrow_thickness"))
         return self.identikit(values, positions, categories, appearance, name=name)
 
+    # --- photo --------------------------------------------------------------
+    @cached_property
+    def landmark_model(self):
+        """The ICT model at its 68 landmarks, for photo fits (built once)."""
+        from .photo.fit import LandmarkModel
+
+        return LandmarkModel(self.mesh)
+
+    def photo(self, source, landmarks=None, face: int | None = None, backend: str = "mediapipe",
+              name: str | None = None):
+        """A face from one photo.
+
+        Parameters
+        ----------
+        source : path or bytes
+            The photo (any format Pillow reads; EXIF orientation applied).
+        landmarks : path, bytes or (68, 2) array, optional
+            Given 68-point landmarks (``.pts`` or JSON, or pixels); otherwise detected.
+        face : int, optional
+            Which detected face, 0 = the largest and most frontal (the default).
+        backend : str
+            Landmark detector.
+        name : str, optional
+            The face's file name stem (default: the photo's).
+
+        Returns
+        -------
+        Face, PhotoResult
+        """
+        from .photo.image import read_photo
+        from .photo.landmark_file import read_landmarks
+        from .photo.pipeline import fit_photo
+
+        photo = read_photo(source, name=None if not isinstance(source, (bytes, bytearray)) else (name or "photo"))
+        source_text = "file"
+        if landmarks is not None and not isinstance(landmarks, np.ndarray):
+            source_text = f"file {Path(landmarks).name}" if not isinstance(landmarks, (bytes, bytearray)) else "file"
+            landmarks = read_landmarks(landmarks, photo.size)
+        result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, source_text, face, backend)
+        stem = name or Path(photo.name).name.split(".")[0] or "photo"
+        stem = "".join(c for c in stem if c.isalnum() or c in "-_") or "photo"
+        generator = {"name": "photo", "photo": photo.name, "landmarks": result.landmark_source,
+                     "nme": round(result.nme(), 5), "yaw_pitch_roll_deg": [round(v, 2) for v in
+                                                                            result.fit.yaw_pitch_roll_deg]}
+        return self.face_from_fdps(result.points, generator, name=stem), result
+
+    def write_photo(self, out: str | Path, source, landmarks=None, face: int | None = None,
+                    backend: str = "mediapipe", formats=FORMATS, size: int = 512) -> tuple[Face, list[Path]]:
+        """:meth:`photo`, then write the face's files, ``fit.json`` and
+        ``landmarks.png`` (the photo with the given and fitted landmarks) into
+        ``out`` as a whole."""
+        from .io.atomic import atomic_dir
+        from .photo.pipeline import fit_document, overlay
+
+        formats = check_formats(formats)
+        made, result = self.photo(source, landmarks, face, backend)
+        out = Path(out)
+        if out.exists() and not out.is_dir():
+            raise StudioError(f"output folder {out} is a file")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_dir(out) as stage:
+            files = made.save(stage, formats, size)
+            doc = fit_document(result, self.mesh.expression_names)
+            write_bytes_atomic(stage / "fit.json", (json.dumps(doc, indent=1) + "\n").encode())
+            with atomic_path(stage / "landmarks.png") as tmp:
+                overlay(result).save(tmp, format="PNG")
+        names = [p.name for p in files] + ["fit.json", "landmarks.png"]
+        return made, [out / n for n in names]
+
     # --- jobs ---------------------------------------------------------------
     def write_random(self, out: str | Path, count: int, seed: int = 0, sigma: float = 3.0,
                      formats=FORMATS, size: int = 512,

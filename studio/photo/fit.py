@@ -26,8 +26,8 @@ from functools import cached_property
 
 import numpy as np
 
-from ..constants import (PHOTO_CONTOUR_ROW_MM, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS, PHOTO_IDENTITY_LIMIT,
-                         PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE)
+from ..constants import (PHOTO_CONTOUR_ROW_MM, PHOTO_CONTOUR_WEIGHT, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS,
+                         PHOTO_IDENTITY_LIMIT, PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE)
 from ..errors import StudioError
 from ..generic.mesh import GenericMesh
 
@@ -199,7 +199,8 @@ def _camera(model_points: np.ndarray, image_points: np.ndarray) -> tuple[float, 
 
 
 def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int = PHOTO_FIT_ITERATIONS,
-                  sigma_px: float | None = None, focal_px: float | None = None) -> PhotoFit:
+                  sigma_px: float | None = None, focal_px: float | None = None,
+                  weights: np.ndarray | None = None) -> PhotoFit:
     """Fit camera, identity and expression to 68 landmarks.
 
     Parameters
@@ -214,6 +215,9 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     focal_px : float, optional
         The camera's focal length in pixels, for a perspective camera (near
         faces look rounder); None fits a scaled orthographic camera.
+    weights : (68,) float, optional
+        Relative trust per landmark (default 1, the sliding contour
+        landmarks ``PHOTO_CONTOUR_WEIGHT``).
 
     Returns
     -------
@@ -235,6 +239,14 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     # identity within the population's ±PHOTO_IDENTITY_LIMIT SD; expressions 0..1
     lo = np.r_[np.full(n_id, -PHOTO_IDENTITY_LIMIT), np.zeros(n_ex)]
     hi = np.r_[np.full(n_id, PHOTO_IDENTITY_LIMIT), np.ones(n_ex)]
+    if weights is None:
+        w = np.ones(68)
+        w[list(JAW)] = PHOTO_CONTOUR_WEIGHT
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (68,) or not np.isfinite(w).all() or (w < 0).any():
+        raise StudioError("weights must be 68 finite non-negative numbers")
+    wrow = np.repeat(w, 2)
     c = np.ones(68)  # perspective magnification per landmark (1: scaled orthographic)
     t = x.mean(axis=0)
     for _ in range(iterations):
@@ -251,10 +263,10 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
         p2 = s * np.vstack([rot[0], -rot[1]])  # (2, 3): model -> pixel offsets
         a_id = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ids)).reshape(-1, n_id)
         a_ex = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ex)).reshape(-1, n_ex)
-        b = (x - t - c[:, None] * (mean @ p2.T)).reshape(-1)
-        a = np.c_[a_id, a_ex] / sigma
+        b = (x - t - c[:, None] * (mean @ p2.T)).reshape(-1) * wrow / sigma
+        a = np.c_[a_id, a_ex] * wrow[:, None] / sigma
         prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex, PHOTO_EXPRESSION_PRIOR ** 2)]
-        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ (b / sigma), lo, hi)
+        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ b, lo, hi)
         alpha, beta = sol[:n_id], sol[n_id:]
     shape = mean + ids @ alpha + ex @ beta
     s, rot, t = _camera(shape, t + (x - t) / c[:, None])
