@@ -16,6 +16,9 @@ Figures (with the target and the ratio measured / target):
   after the fit and for the mean face, both after a similarity alignment
   (one photo under a scaled-orthographic camera cannot tell size);
 - time of detection and of the fit for a 1-megapixel photo.
+
+Every fit starts from the eigen-encoding's first estimate, as
+``face-studio photo`` does.
 """
 
 from __future__ import annotations
@@ -50,6 +53,12 @@ def main() -> None:
 
     studio = Studio()
     model = studio.landmark_model
+    encoder = studio.photo_encoder
+
+    def fit(points, focal_px=None):
+        first = encoder.estimate(points)[1]
+        return fit_landmarks(model, points, focal_px=focal_px, start=first)
+
     rows = []
     print(f"Face Studio photo benchmark - {platform.node()}, Python {platform.python_version()}")
 
@@ -61,12 +70,12 @@ def main() -> None:
     manual_nme, auto_nme = {}, {}
     for name, (path, manual) in annotated_photos().items():
         photo = read_photo(path)
-        manual_nme[name] = nme(fit_landmarks(model, manual, focal_px=photo.focal_px).reprojected, manual)
+        manual_nme[name] = nme(fit(manual, photo.focal_px).reprojected, manual)
         faces = detect_faces(photo.pixels)
         if faces:
             # the annotated face (photos may hold several)
             best = min(faces, key=lambda f: np.linalg.norm(f.landmarks[30] - manual[30]))
-            auto_nme[name] = nme(fit_landmarks(model, best.landmarks, focal_px=photo.focal_px).reprojected, manual)
+            auto_nme[name] = nme(fit(best.landmarks, photo.focal_px).reprojected, manual)
         else:
             auto_nme[name] = float("nan")
     for label, table, target in (("manual landmarks", manual_nme, NME_TARGET_MANUAL),
@@ -84,7 +93,7 @@ def main() -> None:
     for _ in range(args.synthetic):
         s = synthetic_face(model, rng)
         t = time.perf_counter()
-        f = fit_landmarks(model, s.landmarks)
+        f = fit(s.landmarks)
         fit_times.append(time.perf_counter() - t)
         true = fdps.positions(s.neutral)[face_rows]
         got = fdps.positions(studio.mesh.identity_vertices(f.identity))[face_rows]
@@ -108,7 +117,7 @@ def main() -> None:
         t = time.perf_counter()
         faces = detect_faces(pixels)
         t1 = time.perf_counter()
-        fit_landmarks(model, faces[0].landmarks)
+        fit(faces[0].landmarks)
         times.append((t1 - t, time.perf_counter() - t1))
     det, fit = np.median([a for a, _ in times]), np.median([b for _, b in times])
     rows += [(f"1 MP photo ({pixels.shape[1]}x{pixels.shape[0]}): detection (median)", f"{det * 1e3:.0f} ms", "-", "-"),

@@ -140,3 +140,14 @@ PHOTO_CONTOUR_ROW_MM = 2.0
 #: Photos larger than this many megapixels are refused before decoding (a
 #: guard against decompression bombs; a 50 MP camera photo is fine).
 PHOTO_MAX_MEGAPIXELS = 50.0
+#: The photo encoder's 2D eigen-space keeps this share of the database's
+#: landmark-shape variance.
+PHOTO_ENCODER_VARIANCE = 0.98
+#: Ridge weight of the encoder's regressors (on unit-variance codes, 500 faces).
+PHOTO_ENCODER_RIDGE = 1.0
+#: Training views per database face: one frontal and neutral, the others turned
+#: (yaw ±30°, pitch ±15°) with mild random expressions, so the estimate holds
+#: for photos that are not frontal.
+PHOTO_ENCODER_VIEWS = 4
+#: Seed of those views (the encoder is the same on every run).
+PHOTO_ENCODER_SEED = 20261215

@@ -246,6 +246,14 @@ class Studio:
 
         return LandmarkModel(self.mesh)
 
+    @cached_property
+    def photo_encoder(self):
+        """The fast first estimate from 2D landmarks (trained on the database once, ~4 s)."""
+        from .photo.encode import EigenEncoder
+
+        db = self.database
+        return EigenEncoder.train(self.landmark_model, db.coefficients, db.fdps)
+
     def photo(self, source, landmarks=None, face: int | None = None, backend: str = "mediapipe",
               name: str | None = None):
         """A face from one photo.
@@ -276,7 +284,8 @@ class Studio:
         if landmarks is not None and not isinstance(landmarks, np.ndarray):
             source_text = f"file {Path(landmarks).name}" if not isinstance(landmarks, (bytes, bytearray)) else "file"
             landmarks = read_landmarks(landmarks, photo.size)
-        result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, source_text, face, backend)
+        result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, source_text, face, backend,
+                           self.photo_encoder)
         stem = name or Path(photo.name).name.split(".")[0] or "photo"
         stem = "".join(c for c in stem if c.isalnum() or c in "-_") or "photo"
         generator = {"name": "photo", "photo": photo.name, "landmarks": result.landmark_source,

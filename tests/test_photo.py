@@ -212,3 +212,36 @@ def test_fit_keeps_weights_in_range(lmodel, rng):
 def test_fit_rejects_bad_landmarks(lmodel, points, message):
     with pytest.raises(StudioError, match=message):
         fit_landmarks(lmodel, points)
+
+
+# --- the eigen-encoding first estimate ---------------------------------------------
+def test_encoding_ignores_position_size_and_roll(studio, lmodel, rng):
+    enc = studio.photo_encoder
+    s = synthetic_face(lmodel, rng, yaw_max=0, pitch_max=0)
+    a = np.radians(20.0)
+    turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    moved = 2.5 * s.landmarks @ turn.T + np.array([40.0, -300.0])
+    np.testing.assert_allclose(enc.code(moved), enc.code(s.landmarks), atol=1e-6)
+
+
+def test_encoding_beats_the_mean_face_on_model_faces(studio, lmodel, rng):
+    enc, fdps, mesh = studio.photo_encoder, studio.feature_points, studio.mesh
+    rows = [i for i, pid in enumerate(fdps.ids) if pid.split(".")[0] in FACE_GROUPS]
+    mean_face = fdps.positions(mesh.vertices)[rows]
+    err = {"mean": [], "encoder": [], "fit": [], "fit from encoder": []}
+
+    def e(points, true):
+        return np.linalg.norm(similarity_aligned(points, true) - true, axis=1).mean()
+    for _ in range(15):
+        s = synthetic_face(lmodel, rng)
+        true = fdps.positions(s.neutral)[rows]
+        first = enc.estimate(s.landmarks)[1]
+        err["mean"].append(e(mean_face, true))
+        err["encoder"].append(e(fdps.positions(mesh.identity_vertices(first))[rows], true))
+        err["fit"].append(e(fdps.positions(mesh.identity_vertices(fit_landmarks(lmodel, s.landmarks).identity))[rows],
+                            true))
+        f = fit_landmarks(lmodel, s.landmarks, start=first)
+        err["fit from encoder"].append(e(fdps.positions(mesh.identity_vertices(f.identity))[rows], true))
+    m = {k: float(np.mean(v)) for k, v in err.items()}
+    assert m["encoder"] < 0.85 * m["mean"]
+    assert m["fit from encoder"] < 0.7 * m["mean"] and m["fit"] < 0.7 * m["mean"]

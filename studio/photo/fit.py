@@ -200,7 +200,8 @@ def _camera(model_points: np.ndarray, image_points: np.ndarray) -> tuple[float, 
 
 def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int = PHOTO_FIT_ITERATIONS,
                   sigma_px: float | None = None, focal_px: float | None = None,
-                  weights: np.ndarray | None = None) -> PhotoFit:
+                  weights: np.ndarray | None = None, start: np.ndarray | None = None,
+                  prior_mean: np.ndarray | None = None) -> PhotoFit:
     """Fit camera, identity and expression to 68 landmarks.
 
     Parameters
@@ -215,6 +216,10 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     focal_px : float, optional
         The camera's focal length in pixels, for a perspective camera (near
         faces look rounder); None fits a scaled orthographic camera.
+    start : (M,) float, optional
+        Identity weights to start from (e.g. the encoder's first estimate).
+    prior_mean : (M,) float, optional
+        Centre of the identity prior (default the mean face, 0).
     weights : (68,) float, optional
         Relative trust per landmark (default 1, the sliding contour
         landmarks ``PHOTO_CONTOUR_WEIGHT``).
@@ -233,7 +238,8 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     verts = model.landmarks.copy()
     mean, ids, ex = (a.copy() for a in model.landmark_rows)
     band_mean, band_ids, band_ex = model.band_rows
-    alpha = np.zeros(model.n_id)
+    alpha = np.zeros(model.n_id) if start is None else np.asarray(start, dtype=np.float64)[: model.n_id].copy()
+    centre = np.zeros(model.n_id) if prior_mean is None else np.asarray(prior_mean, dtype=np.float64)[: model.n_id]
     beta = np.zeros(model.n_ex)
     n_id, n_ex = model.n_id, model.n_ex
     # identity within the population's ±PHOTO_IDENTITY_LIMIT SD; expressions 0..1
@@ -266,7 +272,7 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
         b = (x - t - c[:, None] * (mean @ p2.T)).reshape(-1) * wrow / sigma
         a = np.c_[a_id, a_ex] * wrow[:, None] / sigma
         prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex, PHOTO_EXPRESSION_PRIOR ** 2)]
-        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ b, lo, hi)
+        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ b + np.r_[prior[:n_id] * centre, np.zeros(n_ex)], lo, hi)
         alpha, beta = sol[:n_id], sol[n_id:]
     shape = mean + ids @ alpha + ex @ beta
     s, rot, t = _camera(shape, t + (x - t) / c[:, None])

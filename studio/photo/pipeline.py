@@ -60,7 +60,7 @@ class PhotoResult:
 
 def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | None = None,
               landmark_source: str = "file", face_index: int | None = None,
-              backend: str = "mediapipe") -> PhotoResult:
+              backend: str = "mediapipe", encoder=None) -> PhotoResult:
     """Landmarks (given or detected), the fit, and the neutral FDP set.
 
     Parameters
@@ -72,6 +72,10 @@ def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | 
         Given landmarks (pixels); otherwise they are detected.
     face_index : int, optional
         Which detected face (0 = the largest, most frontal); default 0.
+    encoder : EigenEncoder, optional
+        The first estimate (the paper's eigen-encoding): the fit starts from
+        its identity. (Centring the prior there fitted synthetic faces better
+        but rendered, perspective ones worse than the mean face.)
     """
     found: tuple[DetectedFace, ...] = ()
     index = 0
@@ -88,7 +92,8 @@ def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | 
     elif face_index not in (None, 0):
         raise StudioError("face: choose a face only when the landmarks are detected, not given")
     landmarks = check_landmarks(landmarks, photo.size, photo.name)
-    fit = fit_landmarks(model, landmarks, focal_px=photo.focal_px)
+    first = None if encoder is None else encoder.estimate(landmarks)[1]
+    fit = fit_landmarks(model, landmarks, focal_px=photo.focal_px, start=first)
     neutral = model.mesh.identity_vertices(fit.identity)
     return PhotoResult(fit, photo, fdps.positions(neutral), landmark_source, found, index)
 
