@@ -15,7 +15,7 @@ Figures (with the target and the ratio measured / target):
   expressions, yaw within ±30°, pitch within ±15°, 1 px landmark noise:
   after the fit and for the mean face, both after a similarity alignment
   (one photo under a scaled-orthographic camera cannot tell size);
-- time of detection and of the fit for a 1-megapixel photo.
+- time of detection, fit and texture baking for a 1-megapixel photo.
 
 Every fit starts from the eigen-encoding's first estimate, as
 ``face-studio photo`` does.
@@ -111,18 +111,28 @@ def main() -> None:
     img = Image.open(path).convert("RGB")
     k = (1e6 / (img.width * img.height)) ** 0.5
     pixels = np.asarray(img.resize((round(img.width * k), round(img.height * k)), Image.LANCZOS))
-    detect_faces(pixels)  # warm: models loaded
+    from studio.photo.texture import bake, uv_raster
+
+    detect_faces(pixels)  # warm: models loaded, the UV raster made (once per process)
+    uv_raster(studio.mesh)
+    mesh = studio.mesh
     times = []
     for _ in range(5):
         t = time.perf_counter()
         faces = detect_faces(pixels)
         t1 = time.perf_counter()
-        fit(faces[0].landmarks)
-        times.append((t1 - t, time.perf_counter() - t1))
-    det, fit = np.median([a for a, _ in times]), np.median([b for _, b in times])
+        f = fit(faces[0].landmarks)
+        t2 = time.perf_counter()
+        posed = mesh.identity_vertices(f.identity) + np.tensordot(f.expression.astype(np.float32),
+                                                                  mesh.expression_deltas, axes=1)
+        bake(mesh, posed, f, pixels)
+        times.append((t1 - t, t2 - t1, time.perf_counter() - t2))
+    det, fit_t, tex = (float(np.median([x[k] for x in times])) for k in range(3))
+    total = det + fit_t + tex
     rows += [(f"1 MP photo ({pixels.shape[1]}x{pixels.shape[0]}): detection (median)", f"{det * 1e3:.0f} ms", "-", "-"),
-             ("1 MP photo: detection + fit (no texture yet)", f"{(det + fit) * 1e3:.0f} ms",
-              f"<= {PIPELINE_TARGET_S * 1e3:.0f} ms", f"{(det + fit) / PIPELINE_TARGET_S:.2f}")]
+             ("1 MP photo: texture baking, 1024x1024 (median)", f"{tex * 1e3:.0f} ms", "-", "-"),
+             ("1 MP photo: detection + fit + texture", f"{total * 1e3:.0f} ms",
+              f"<= {PIPELINE_TARGET_S * 1e3:.0f} ms", f"{total / PIPELINE_TARGET_S:.2f}")]
     print_table(rows)
 
 

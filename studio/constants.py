@@ -151,3 +151,12 @@ PHOTO_ENCODER_RIDGE = 1.0
 PHOTO_ENCODER_VIEWS = 4
 #: Seed of those views (the encoder is the same on every run).
 PHOTO_ENCODER_SEED = 20261215
+#: Photo texture (studio/photo/texture.py): width and height of the skin tile, texels.
+PHOTO_TEXTURE_SIZE = 1024
+#: A surface point takes the photo's colour fully when its normal is within
+#: acos(FULL) of the view direction, not at all below acos(MIN) (grazing
+#: angles smear the photo).
+PHOTO_TEXTURE_FACING_MIN = 0.25
+PHOTO_TEXTURE_FACING_FULL = 0.6
+#: A point is hidden when the depth buffer has something this much nearer (mm).
+PHOTO_TEXTURE_DEPTH_TOLERANCE_MM = 5.0

@@ -54,6 +54,8 @@ class Face:
         Used for file names.
     appearance : Appearance
         Skin and iris colour, eyebrow thickness (renders, exports, the FDP file).
+    texture : (S, S, 3) uint8, optional
+        A photo baked into the skin's UV tile (photo faces): OBJ and GLB carry it.
     """
 
     fdps: np.ndarray
@@ -61,6 +63,7 @@ class Face:
     studio: "Studio" = field(repr=False)
     name: str = "face"
     appearance: Appearance = field(default_factory=Appearance)
+    texture: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
     def calibration(self) -> CalibrationResult:
@@ -128,8 +131,9 @@ class Face:
     def save(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[Path]:
         """Write the face's files into ``folder`` as a whole (staged, then renamed).
 
-        Files: ``<name>.fdp.json``, ``<name>.obj`` + ``.mtl``, ``<name>.glb``,
-        ``<name>.ply`` and ``<name>.png`` (front and three-quarter views).
+        Files: ``<name>.fdp.json``, ``<name>.obj`` + ``.mtl`` (+ ``<name>_skin.png``
+        with a texture), ``<name>.glb``, ``<name>.ply`` and ``<name>.png`` (front
+        and three-quarter views).
 
         Returns
         -------
@@ -145,10 +149,11 @@ class Face:
                 write_fdp_file(stage / f"{self.name}.fdp.json", self.fdps, generator, self.measures, self.appearance)
                 written.append(f"{self.name}.fdp.json")
             if "obj" in formats:
-                write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh, self.appearance)
-                written += [f"{self.name}.obj", f"{self.name}.mtl"]
+                write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh, self.appearance, self.texture)
+                written += [f"{self.name}.obj", f"{self.name}.mtl"] + (
+                    [f"{self.name}_skin.png"] if self.texture is not None else [])
             if "glb" in formats:
-                write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh, self.appearance)
+                write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh, self.appearance, self.texture)
                 written.append(f"{self.name}.glb")
             if "ply" in formats:
                 write_ply(stage / f"{self.name}.ply", self.vertices, self.studio.mesh, self.appearance)

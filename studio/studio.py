@@ -255,7 +255,7 @@ class Studio:
         return EigenEncoder.train(self.landmark_model, db.coefficients, db.fdps)
 
     def photo(self, source, landmarks=None, face: int | None = None, backend: str = "mediapipe",
-              name: str | None = None):
+              name: str | None = None, texture: bool = True):
         """A face from one photo.
 
         Parameters
@@ -270,6 +270,8 @@ class Studio:
             Landmark detector.
         name : str, optional
             The face's file name stem (default: the photo's).
+        texture : bool
+            Bake the photo into the skin's UV layout (``face.texture``).
 
         Returns
         -------
@@ -291,7 +293,18 @@ class Studio:
         generator = {"name": "photo", "photo": photo.name, "landmarks": result.landmark_source,
                      "nme": round(result.nme(), 5), "yaw_pitch_roll_deg": [round(v, 2) for v in
                                                                             result.fit.yaw_pitch_roll_deg]}
-        return self.face_from_fdps(result.points, generator, name=stem), result
+        made = self.face_from_fdps(result.points, generator, name=stem)
+        if texture:
+            from .photo.texture import bake
+
+            fit = result.fit
+            posed = self.mesh.identity_vertices(fit.identity) + np.tensordot(
+                fit.expression.astype(np.float32), self.mesh.expression_deltas, axes=1)
+            made.texture, seen, skin = bake(self.mesh, posed, fit, photo.pixels)
+            # the rest of the head (back, ears, neck) in the face's own skin colour
+            made.appearance = Appearance(tuple(float(c) for c in skin), None, 1.0, (("skin_tone", "from photo"),))
+            made.generator["texture_from_photo"] = round(float((seen > 0.5).mean()), 4)
+        return made, result
 
     def write_photo(self, out: str | Path, source, landmarks=None, face: int | None = None,
                     backend: str = "mediapipe", formats=FORMATS, size: int = 512) -> tuple[Face, list[Path]]:

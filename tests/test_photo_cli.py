@@ -135,3 +135,41 @@ def test_photo_face_index_out_of_range(capsys, rendered, tmp_path):
     _, image, _ = rendered
     code, _, err = run(capsys, "photo", image, "--face", "3", "--out", tmp_path / "x")
     assert code == 2 and "1 face(s) found" in err
+
+
+def test_photo_texture_is_baked_and_exported(capsys, rendered, tmp_path, studio):
+    face, image, pts = rendered
+    code, _, err = run(capsys, "photo", image, "--landmarks", pts, "--out", tmp_path / "t", "--formats", "obj,glb")
+    assert code == 0, err
+    mtl = (tmp_path / "t" / "face.mtl").read_text()
+    assert "map_Kd face_skin.png" in mtl
+    tex = np.asarray(Image.open(tmp_path / "t" / "face_skin.png"))
+    assert tex.shape == (1024, 1024, 3)
+    glb = (tmp_path / "t" / "face.glb").read_bytes()
+    length = int.from_bytes(glb[12:16], "little")
+    doc = json.loads(glb[20:20 + length])
+    assert doc.get("images") and doc.get("textures")
+    # the baked skin looks like the rendered face: its well-seen texels have the render's skin colours
+    made, result = studio.photo(image, landmarks=pts)
+    from studio.photo.texture import bake, uv_raster
+
+    posed = studio.mesh.identity_vertices(result.fit.identity) + np.tensordot(
+        result.fit.expression.astype(np.float32), studio.mesh.expression_deltas, axes=1)
+    tex, seen, skin = bake(studio.mesh, posed, result.fit, result.photo.pixels)
+    raster = uv_raster(studio.mesh)
+    well = seen[raster.rows, raster.cols] > 0.99
+    assert 0.15 < well.mean() < 0.8  # the front of the face, not its sides and neck
+    photo = result.photo.pixels.reshape(-1, 3).astype(float)
+    background = np.abs(photo - photo[0]).sum(axis=1) < 6
+    rendered_skin = np.median(photo[~background], axis=0)
+    assert np.abs(skin * 255 - rendered_skin).max() < 25
+    assert made.appearance.skin_color is not None and made.texture is not None
+
+
+def test_mirror_map_is_its_own_inverse(studio):
+    from studio.photo.texture import mirror_vertices
+
+    m = mirror_vertices(studio.mesh)
+    face = np.arange(*studio.mesh.groups["face"])
+    assert (m[m[face]] == face).mean() > 0.9
+    assert np.abs(studio.mesh.vertices[m[face], 0] + studio.mesh.vertices[face, 0]).mean() < 1.0

@@ -96,6 +96,15 @@ class GenericMesh:
         return _triangulate(self.faces)[0]
 
     @cached_property
+    def triangle_uvs(self) -> np.ndarray:
+        """(T, 3) int64 index into ``uvs`` per triangle corner, ``triangles``' order."""
+        fu = self.face_uvs.astype(np.int64)
+        quad = self.faces[:, 3] >= 0
+        uv_tris = np.concatenate([fu[:, [0, 1, 2]], fu[quad][:, [0, 2, 3]]])
+        origin = np.concatenate([np.arange(len(fu)), np.nonzero(quad)[0]])
+        return uv_tris[np.argsort(origin, kind="stable")]
+
+    @cached_property
     def triangle_polygon(self) -> np.ndarray:
         """(T,) int64 index of the polygon each triangle comes from."""
         return _triangulate(self.faces)[1]

@@ -24,6 +24,9 @@ from .atomic import write_bytes_atomic
 GLB_SCALE = 1e-3
 
 
+#: the material a photo texture covers (the ICT face skin, UV tile [0, 1]²)
+TEXTURED_MATERIAL = "M_Face"
+
 def _fmt_rows(prefix: str, values: np.ndarray, fmt: str) -> str:
     if not len(values):
         return ""
@@ -70,27 +73,44 @@ def _skin_color(name: str, style, appearance: Appearance | None):
     return style.color
 
 
-def mtl_text(appearance: Appearance | None = None) -> str:
-    """MTL text with one entry per ICT material (colours sRGB; the skin's from the appearance)."""
+def mtl_text(appearance: Appearance | None = None, skin_texture: str | None = None) -> str:
+    """MTL text with one entry per ICT material (colours sRGB; the skin's from the
+    appearance; ``skin_texture``: an image file for the face skin, ``map_Kd``)."""
     styles, _ = load_materials()
     lines = ["# Face Studio materials (sRGB colours; see generic_face/materials.toml)"]
     for name, s in styles.items():
         shininess = (1.0 - s.roughness) ** 2 * 900 + 10
-        lines += [f"newmtl {name}", "Ka 0 0 0", "Kd %.4f %.4f %.4f" % _skin_color(name, s, appearance),
-                  "Ks 0.04 0.04 0.04",
-                  f"Ns {shininess:.1f}", f"d {s.alpha:.3f}", "illum 2", ""]
+        textured = skin_texture is not None and name == TEXTURED_MATERIAL
+        kd = (1.0, 1.0, 1.0) if textured else _skin_color(name, s, appearance)
+        lines += [f"newmtl {name}", "Ka 0 0 0", "Kd %.4f %.4f %.4f" % kd, "Ks 0.04 0.04 0.04",
+                  f"Ns {shininess:.1f}", f"d {s.alpha:.3f}", "illum 2"]
+        lines += [f"map_Kd {skin_texture}", ""] if textured else [""]
     return "\n".join(lines)
 
 
+def png_bytes(texture: np.ndarray) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(texture, dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
 def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
-              appearance: Appearance | None = None) -> list[Path]:
-    """Write ``path`` (.obj) and its ``.mtl`` beside it, atomically."""
+              appearance: Appearance | None = None, texture: np.ndarray | None = None) -> list[Path]:
+    """Write ``path`` (.obj) and its ``.mtl`` beside it, atomically (and
+    ``<stem>_skin.png`` with a skin texture)."""
     mesh = mesh or load_generic_mesh()
     path = Path(path)
     mtl = path.with_suffix(".mtl")
-    write_bytes_atomic(mtl, mtl_text(appearance).encode("utf-8"))
+    written = [path, mtl]
+    skin = None
+    if texture is not None:
+        skin = f"{path.stem}_skin.png"
+        written.append(write_bytes_atomic(path.with_name(skin), png_bytes(texture)))
+    write_bytes_atomic(mtl, mtl_text(appearance, skin).encode("utf-8"))
     write_bytes_atomic(path, obj_text(vertices, mesh, mtl.name).encode("utf-8"))
-    return [path, mtl]
+    return written
 
 
 def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np.ndarray:
@@ -102,8 +122,10 @@ def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np
     return painted(mesh, load_feature_points(), a.skin_color, a.iris_color, a.eyebrow_thickness)
 
 
-def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None) -> bytes:
-    """glTF 2.0 binary of the face, one mesh per ICT material (metres)."""
+def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None,
+              texture: np.ndarray | None = None) -> bytes:
+    """glTF 2.0 binary of the face, one mesh per ICT material (metres); with
+    ``texture`` (S, S, 3) uint8, the face skin's base colour is that image."""
     import trimesh
     from trimesh.visual.material import PBRMaterial
     from trimesh.visual.texture import TextureVisuals
@@ -113,12 +135,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     colors = vertex_colors(mesh, appearance)
     scene = trimesh.Scene()
     tris, tmat = mesh.triangles, mesh.triangle_material
-    # per-corner uv index, in the same triangle order as mesh.triangles
-    fu = mesh.face_uvs
-    quad = mesh.faces[:, 3] >= 0
-    uv_tris = np.concatenate([fu[:, [0, 1, 2]], fu[quad][:, [0, 2, 3]]])
-    origin = np.concatenate([np.arange(len(fu)), np.nonzero(quad)[0]])
-    uv_tris = uv_tris[np.argsort(origin, kind="stable")]
+    uv_tris = mesh.triangle_uvs  # per-corner uv index, in mesh.triangles' order
     for k, name in enumerate(mesh.materials):
         sel = tmat == k
         if not sel.any():
@@ -138,7 +155,12 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
         else:
             color = tuple(srgb_to_linear(_skin_color(name, style, appearance))) if style else (1.0, 1.0, 1.0)
             alpha = style.alpha if style else 1.0
-            material = PBRMaterial(name=name, baseColorFactor=[*color, alpha],
+            image = None
+            if texture is not None and name == TEXTURED_MATERIAL:
+                from PIL import Image
+
+                image, color = Image.fromarray(np.asarray(texture, dtype=np.uint8)), (1.0, 1.0, 1.0)
+            material = PBRMaterial(name=name, baseColorFactor=[*color, alpha], baseColorTexture=image,
                                    metallicFactor=style.metallic if style else 0.0,
                                    roughnessFactor=style.roughness if style else 0.5,
                                    alphaMode="BLEND" if alpha < 1 else "OPAQUE", doubleSided=alpha < 1)
@@ -150,9 +172,9 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
 
 
 def write_glb(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
-              appearance: Appearance | None = None) -> Path:
+              appearance: Appearance | None = None, texture: np.ndarray | None = None) -> Path:
     """Write a GLB atomically."""
-    return write_bytes_atomic(path, glb_bytes(vertices, mesh, appearance))
+    return write_bytes_atomic(path, glb_bytes(vertices, mesh, appearance, texture))
 
 
 def ply_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None) -> bytes:

@@ -1,0 +1,240 @@
+"""Bake a photo into the face's UV layout (the ICT face-skin tile, UV [0, 1]²).
+
+Every texel of the skin is traced to its point on the fitted (posed) head,
+projected through the fitted camera and coloured from the photo where that
+point faces the camera, is not hidden (a depth buffer of the head's vertices
+in the photo) and lies within the face (the jaw outline closed over the
+forehead: hair and background stay out). Texels the photo does not see take the colour of
+their mirror point on the other side of the face where that one is seen,
+and the rest a skin colour estimated from the well-seen face; the three are
+blended by how squarely each point faces the camera, so no seam shows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from PIL import Image, ImageDraw
+from scipy.ndimage import binary_dilation, distance_transform_edt, map_coordinates, maximum_filter
+from scipy.spatial import cKDTree
+
+from ..constants import (PHOTO_TEXTURE_DEPTH_TOLERANCE_MM, PHOTO_TEXTURE_FACING_FULL, PHOTO_TEXTURE_FACING_MIN,
+                         PHOTO_TEXTURE_SIZE)
+from ..errors import StudioError
+from ..generic.mesh import GenericMesh
+from .fit import PhotoFit
+
+SKIN = "M_Face"  #: the material whose UV tile the photo is baked into
+
+
+@dataclass(frozen=True)
+class UVRaster:
+    """Which triangle and where in it each covered texel lies.
+
+    Attributes
+    ----------
+    size : int
+    rows, cols : (N,) int
+        Texel positions (row 0 at the top: v = 1).
+    corners : (N, 3) int
+        The triangle's vertex indices.
+    bary : (N, 3) float
+        Barycentric weights of the texel centre.
+    ring, ring_source : (R,) int
+        Flat indices of the texels just outside the layout's islands, and of
+        the covered texel nearest each (filled from it: no seams under filtering).
+    """
+
+    size: int
+    rows: np.ndarray
+    cols: np.ndarray
+    corners: np.ndarray
+    bary: np.ndarray
+    ring: np.ndarray
+    ring_source: np.ndarray
+
+
+@lru_cache(maxsize=2)
+def _raster_cached(mesh_id: int, size: int, mesh: GenericMesh) -> UVRaster:
+    return rasterize_uv(mesh, size)
+
+
+def uv_raster(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> UVRaster:
+    """:func:`rasterize_uv`, cached per mesh and size."""
+    return _raster_cached(id(mesh), int(size), mesh)
+
+
+def rasterize_uv(mesh: GenericMesh, size: int) -> UVRaster:
+    """Rasterise the skin's triangles in UV space (vectorised, in chunks)."""
+    k = mesh.material_index(SKIN)
+    sel = mesh.triangle_material == k
+    tris, tuv = mesh.triangles[sel], mesh.triangle_uvs[sel]
+    uv = mesh.uvs[tuv].astype(np.float64)  # (T, 3, 2)
+    px = np.stack([uv[..., 0] * size, (1.0 - uv[..., 1]) * size], axis=-1) - 0.5  # texel-centre coordinates
+    lo = np.floor(px.min(axis=1)).astype(int)
+    hi = np.ceil(px.max(axis=1)).astype(int)
+    span = hi - lo + 1
+    rows, cols, corners, barys = [], [], [], []
+    covered = np.zeros((size, size), dtype=bool)
+    # bucket triangles by bbox size so each chunk's candidate grid is small
+    for wmax in (4, 8, 16, 32, 64, 1 << 12):
+        pick = np.flatnonzero((span.max(axis=1) <= wmax) & (span.max(axis=1) > wmax // 2 if wmax > 4 else True))
+        if not len(pick):
+            continue
+        for chunk in np.array_split(pick, max(1, len(pick) * wmax * wmax // 2_000_000)):
+            gx, gy = np.meshgrid(np.arange(wmax), np.arange(wmax))
+            cx = lo[chunk, 0, None] + gx.ravel()[None]
+            cy = lo[chunk, 1, None] + gy.ravel()[None]
+            a, b, c = px[chunk, 0, None, :], px[chunk, 1, None, :], px[chunk, 2, None, :]
+            v0, v1 = b - a, c - a
+            p = np.stack([cx, cy], axis=-1) - a
+            den = v0[..., 0] * v1[..., 1] - v0[..., 1] * v1[..., 0]
+            den = np.where(np.abs(den) < 1e-12, np.nan, den)
+            w1 = (p[..., 0] * v1[..., 1] - p[..., 1] * v1[..., 0]) / den
+            w2 = (v0[..., 0] * p[..., 1] - v0[..., 1] * p[..., 0]) / den
+            w0 = 1.0 - w1 - w2
+            inside = (w0 >= -1e-6) & (w1 >= -1e-6) & (w2 >= -1e-6) & (cx >= 0) & (cx < size) & (cy >= 0) & (cy < size)
+            t, j = np.nonzero(inside)
+            rows.append(cy[t, j])
+            cols.append(cx[t, j])
+            corners.append(tris[chunk[t]])
+            barys.append(np.stack([w0[t, j], w1[t, j], w2[t, j]], axis=1))
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    corners, barys = np.concatenate(corners), np.concatenate(barys)
+    # a texel on a shared edge: keep it once
+    _, first = np.unique(rows * size + cols, return_index=True)
+    covered[rows[first], cols[first]] = True
+    ring = binary_dilation(covered, iterations=3) & ~covered
+    _, (ii, jj) = distance_transform_edt(~covered, return_indices=True)
+    ring_flat = np.flatnonzero(ring)
+    source = ii.ravel()[ring_flat] * size + jj.ravel()[ring_flat]
+    return UVRaster(size, rows[first], cols[first], corners[first], np.clip(barys[first], 0.0, 1.0),
+                    ring_flat, source)
+
+
+@lru_cache(maxsize=2)
+def _mirror_cached(mesh_id: int, mesh: GenericMesh) -> np.ndarray:
+    v = mesh.vertices
+    return cKDTree(v).query(v * np.array([-1.0, 1.0, 1.0]))[1]
+
+
+def mirror_vertices(mesh: GenericMesh) -> np.ndarray:
+    """(V,) the generic vertex nearest each vertex's mirror image (x -> -x)."""
+    return _mirror_cached(id(mesh), mesh)
+
+
+def _vertex_normals(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
+    fn = np.cross(b - a, c - a)
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, tris[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
+
+
+def _face_region(landmarks: np.ndarray, h: int, w: int) -> np.ndarray:
+    """(h, w) 0..1: the face in the photo (the jaw outline closed over the
+    forehead), soft at its edge; hair, hats and background stay out."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    up = lm[27] - lm[33]  # nose bridge minus nose base: "up" the face, one nose length
+    brows = lm[26:16:-1] + 0.5 * up  # the forehead above the brows, subject's left to right
+    outline = np.r_[lm[1:16], brows]  # 0 and 16 sit by the ears, often under hair
+    mask = Image.new("L", (w, h), 0)
+    ImageDraw.Draw(mask).polygon([tuple(p) for p in outline], fill=255)
+    inside = np.asarray(mask) > 0
+    feather = max(2.0, 0.04 * np.linalg.norm(lm[36] - lm[45]))
+    depth = distance_transform_edt(inside)
+    return np.clip(depth / feather, 0.0, 1.0)
+
+
+def _smooth(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def bake(mesh: GenericMesh, posed: np.ndarray, fit: PhotoFit, pixels: np.ndarray,
+         size: int = PHOTO_TEXTURE_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The skin texture from a photo.
+
+    Parameters
+    ----------
+    mesh : GenericMesh
+    posed : (V, 3) float
+        The fitted head with its fitted expression, as the photo shows it (mm).
+    fit : PhotoFit
+        Its camera.
+    pixels : (H, W, 3) uint8
+        The photo.
+    size : int
+        Texture width and height.
+
+    Returns
+    -------
+    texture : (size, size, 3) uint8
+        sRGB, row 0 at v = 1 (the image convention of OBJ and glTF).
+    seen : (size, size) float
+        How much of each texel comes straight from the photo (0..1).
+    skin : (3,) float
+        The skin colour estimated from the face, sRGB 0..1 (for the rest of the head).
+    """
+    if pixels.ndim != 3 or pixels.shape[2] != 3:
+        raise StudioError("the photo must be RGB")
+    r = uv_raster(mesh, size)
+    tris = mesh.triangles
+    rendered = np.unique(tris[np.isin(mesh.triangle_material,
+                                      [mesh.material_index(n) for n in ("M_Face", "M_BackHead")])])
+    normals = _vertex_normals(posed, tris)
+    towards = fit.rotation[2]  # camera z in model coordinates: towards the viewer
+    # depth buffer of the head's vertices in the photo (a cell about 2 mm wide)
+    h, w = pixels.shape[:2]
+    cell = max(1.0, 2.0 * fit.scale)
+    gh, gw = int(h / cell) + 2, int(w / cell) + 2
+    vp = fit.project(posed[rendered])
+    vz = posed[rendered] @ towards
+    gi = np.clip((vp[:, 1] / cell).astype(int), 0, gh - 1) * gw + np.clip((vp[:, 0] / cell).astype(int), 0, gw - 1)
+    zbuf = np.full(gh * gw, -np.inf)
+    np.maximum.at(zbuf, gi, vz)
+    zbuf = zbuf.reshape(gh, gw)
+    # cells no vertex fell into take their neighbours' depth (no holes in the buffer)
+    zbuf = np.where(np.isfinite(zbuf), zbuf, maximum_filter(zbuf, size=3))
+    region = _face_region(fit.landmarks, h, w)
+
+    def look(corners: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Colour and visibility weight of surface points given by corners x bary."""
+        p = np.einsum("nk,nkd->nd", bary, posed[corners])
+        n = np.einsum("nk,nkd->nd", bary, normals[corners])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        uv = fit.project(p)
+        z = p @ towards
+        ci = np.clip((uv[:, 1] / cell).astype(int), 0, gh - 1)
+        cj = np.clip((uv[:, 0] / cell).astype(int), 0, gw - 1)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+        unhidden = z >= zbuf[ci, cj] - PHOTO_TEXTURE_DEPTH_TOLERANCE_MM
+        inregion = map_coordinates(region, [uv[:, 1], uv[:, 0]], order=1, mode="constant", cval=0.0)
+        weight = _smooth(n @ towards, PHOTO_TEXTURE_FACING_MIN, PHOTO_TEXTURE_FACING_FULL) * inside * unhidden * inregion
+        colour = np.stack([map_coordinates(pixels[..., c].astype(np.float64), [uv[:, 1], uv[:, 0]], order=1,
+                                           mode="nearest") for c in range(3)], axis=1)
+        return colour, weight
+
+    direct, w_direct = look(r.corners, r.bary)
+    # the mirror side only where the photo does not see the texel fully
+    mirrored = np.zeros_like(direct)
+    w_mirror = np.zeros_like(w_direct)
+    need = np.flatnonzero(w_direct < 0.999)
+    mirrored[need], w_mirror[need] = look(mirror_vertices(mesh)[r.corners[need]], r.bary[need])
+    good = w_direct > 0.9
+    if good.sum() < 50:
+        raise StudioError("the photo shows too little of the face to texture it")
+    skin = np.median(direct[good], axis=0)
+    colour = w_direct[:, None] * direct + (1 - w_direct[:, None]) * (
+        w_mirror[:, None] * mirrored + (1 - w_mirror[:, None]) * skin)
+    tex = np.empty((size, size, 3))
+    tex[...] = skin
+    tex[r.rows, r.cols] = colour
+    seen = np.zeros((size, size))
+    seen[r.rows, r.cols] = w_direct
+    flat = tex.reshape(-1, 3)
+    flat[r.ring] = flat[r.ring_source]  # just outside the islands: no seams under filtering
+    return np.clip(np.rint(tex), 0, 255).astype(np.uint8), seen, skin / 255.0
