@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError, StudioError
+from ..io.datafile import read_text
 
 FORMAT = "face-studio-landmarks"
 FORMAT_VERSION = 1
@@ -49,24 +50,16 @@ def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | Non
     """
     if isinstance(source, (bytes, bytearray)):
         name = name or "landmarks"
-        raw = bytes(source)
+        if len(source) > MAX_BYTES:
+            raise DataFileError(f"{name}: far too large for a landmarks file")
+        try:
+            text = bytes(source).decode("utf-8")
+        except UnicodeDecodeError:
+            raise DataFileError(f"{name}: not UTF-8 text") from None
     else:
         path = Path(source)
         name = name or path.name
-        try:
-            if path.stat().st_size > MAX_BYTES:
-                raise DataFileError(f"{name}: far too large for a landmarks file")
-            raw = path.read_bytes()
-        except FileNotFoundError:
-            raise DataFileError(f"landmarks file not found: {path}") from None
-        except IsADirectoryError:
-            raise DataFileError(f"{path} is a folder, not a landmarks file") from None
-    if len(raw) > MAX_BYTES:
-        raise DataFileError(f"{name}: far too large for a landmarks file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise DataFileError(f"{name}: not UTF-8 text") from None
+        text = read_text(path, "landmarks file", max_bytes=MAX_BYTES)
     if not text.strip():
         raise DataFileError(f"{name}: empty file")
     if name.lower().endswith(".pts"):
