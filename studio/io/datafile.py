@@ -14,6 +14,16 @@ SUPPORTED_FORMAT_VERSION = 1
 MAX_DATA_FILE_BYTES = 16 << 20
 
 
+def text_from_bytes(data: bytes, where: str, what: str = "data file", max_bytes: int | None = None) -> str:
+    """UTF-8 text from bytes (an upload), with the same one-line errors as :func:`read_text`."""
+    if max_bytes is not None and len(data) > max_bytes:
+        raise DataFileError(f"{where}: {len(data)} bytes is far too large for a {what}")
+    try:
+        return bytes(data).decode("utf-8")
+    except UnicodeDecodeError:
+        raise DataFileError(f"{where}: not UTF-8 text (a {what} is text)") from None
+
+
 def read_text(path: str | Path, what: str = "data file", max_bytes: int | None = None) -> str:
     """Read a UTF-8 text file, with one-line errors naming the problem.
 

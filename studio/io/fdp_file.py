@@ -35,7 +35,7 @@ from ..generic.fapu import FAPU, compute_fapu
 from ..generic.feature_points import load_feature_points
 from ..render.materials import Appearance
 from .atomic import write_bytes_atomic
-from .datafile import read_text
+from .datafile import read_text, text_from_bytes
 
 FORMAT = "face-studio-fdp"
 FORMAT_VERSION = 1
@@ -169,13 +169,7 @@ def read_fdp_file(path: str | Path) -> FDPFile:
 
 def parse_fdp_bytes(data: bytes, where: str = "FDP file") -> FDPFile:
     """Read and validate an FDP file's bytes (e.g. an upload); errors as :func:`read_fdp_file`."""
-    if len(data) > MAX_BYTES:
-        raise DataFileError(f"{where}: {len(data)} bytes is far too large for a FDP file")
-    try:
-        text = bytes(data).decode("utf-8")
-    except UnicodeDecodeError:
-        raise DataFileError(f"{where}: not UTF-8 text (a FDP file is text)") from None
-    return parse_fdp_text(text, where)
+    return parse_fdp_text(text_from_bytes(data, where, "FDP file", MAX_BYTES), where)
 
 
 def parse_fdp_text(text: str, where: str = "FDP file") -> FDPFile:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError, StudioError
-from ..io.datafile import read_text
+from ..io.datafile import read_text, text_from_bytes
 
 FORMAT = "face-studio-landmarks"
 FORMAT_VERSION = 1
@@ -50,12 +50,7 @@ def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | Non
     """
     if isinstance(source, (bytes, bytearray)):
         name = name or "landmarks"
-        if len(source) > MAX_BYTES:
-            raise DataFileError(f"{name}: far too large for a landmarks file")
-        try:
-            text = bytes(source).decode("utf-8")
-        except UnicodeDecodeError:
-            raise DataFileError(f"{name}: not UTF-8 text") from None
+        text = text_from_bytes(source, name, "landmarks file", MAX_BYTES)
     else:
         path = Path(source)
         name = name or path.name
