@@ -107,10 +107,29 @@ class Face:
         return self._renders[key]
 
     def render_vertices(self, vertices: np.ndarray, view: str = "front", size: int = 512, **kwargs) -> np.ndarray:
-        """Render any pose of this face (same topology) with its appearance: (size, size, 3) uint8."""
+        """Render any pose of this face (same topology) with its appearance (and its
+        photo texture, sampled at the vertices): (size, size, 3) uint8."""
         a = self.appearance
+        if self.texture is not None:
+            kwargs.setdefault("colors", self._textured_colors)
         return self.studio.renderer.render(vertices, view, size, skin_color=a.skin_color, iris_color=a.iris_color,
                                            brow_thickness=a.eyebrow_thickness, **kwargs).color
+
+    @cached_property
+    def _textured_colors(self) -> np.ndarray:
+        """(V, 3) sRGB: the painted colours, the face skin's from the texture."""
+        from .io.mesh_export import TEXTURED_MATERIAL, vertex_colors
+
+        mesh = self.studio.mesh
+        colors = vertex_colors(mesh, self.appearance)
+        sel = mesh.triangle_material == mesh.material_index(TEXTURED_MATERIAL)
+        verts, uvi = mesh.triangles[sel].ravel(), mesh.triangle_uvs[sel].ravel()
+        uv = mesh.uvs[uvi].astype(np.float64)
+        size = self.texture.shape[0]
+        col = np.clip(np.rint(uv[:, 0] * size - 0.5), 0, size - 1).astype(int)
+        row = np.clip(np.rint((1.0 - uv[:, 1]) * size - 0.5), 0, size - 1).astype(int)
+        colors[verts] = self.texture[row, col] / 255.0
+        return colors
 
     @cached_property
     def _renders(self) -> dict[tuple[str, int, bool], Image.Image]:
@@ -125,7 +144,7 @@ class Face:
 
     def release(self) -> None:
         """Drop the cached head and pictures (long runs keep memory bounded)."""
-        for key in ("calibration", "_renders", "animator"):
+        for key in ("calibration", "_renders", "animator", "_textured_colors"):
             self.__dict__.pop(key, None)
 
     def save(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[Path]:

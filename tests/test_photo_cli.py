@@ -164,6 +164,10 @@ def test_photo_texture_is_baked_and_exported(capsys, rendered, tmp_path, studio)
     rendered_skin = np.median(photo[~background], axis=0)
     assert np.abs(skin * 255 - rendered_skin).max() < 25
     assert made.appearance.skin_color is not None and made.texture is not None
+    # renders show the photo (sampled at the vertices), not the plain skin
+    plain = studio.face_from_fdps(made.fdps, appearance=made.appearance)
+    diff = np.abs(np.asarray(made.render("front", 128), float) - np.asarray(plain.render("front", 128), float))
+    assert diff.mean() > 2.0
 
 
 def test_mirror_map_is_its_own_inverse(studio):

@@ -190,7 +190,7 @@ class FaceRenderer:
                iris_color: tuple[float, float, float] | None = None,
                only: frozenset[str] | None = None,
                cut_above_y: float | None = None, antialias: bool = True,
-               brow_thickness: float = 1.0) -> RenderResult:
+               brow_thickness: float = 1.0, colors: np.ndarray | None = None) -> RenderResult:
         """Render a face.
 
         Parameters
@@ -210,6 +210,10 @@ class FaceRenderer:
             inside (e.g. at the tongue below the upper teeth).
         brow_thickness : float
             Painted eyebrows, 0 (none) .. 1 (default) .. 2 (bushy).
+        colors : (V, 3) float, optional
+            sRGB vertex colours replacing the painted ones (e.g. a photo
+            texture sampled at the vertices); the other colour arguments are
+            then ignored.
         antialias : bool
             4x multisampling (default). Without it a 512² frame renders about
             twice as fast on Mesa's software rasteriser, with jagged silhouettes:
@@ -232,8 +236,12 @@ class FaceRenderer:
             raise StudioError("vertices contain NaN or infinite values")
         if not isinstance(brow_thickness, (int, float)) or not 0 <= brow_thickness <= 5:
             raise StudioError("brow_thickness must be a number from 0 to 5")
+        if colors is not None:
+            colors = np.asarray(colors, dtype=np.float64)
+            if colors.shape != (self._mesh.n_vertices, 3) or not np.isfinite(colors).all():
+                raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
         job = self._worker().submit(self._render_here, vertices, view, int(size), skin_color, iris_color, only,
-                                    cut_above_y, bool(antialias), float(brow_thickness))
+                                    cut_above_y, bool(antialias), float(brow_thickness), colors)
         return job.result()
 
     def surface(self, vertices: np.ndarray, skin_color=None, iris_color=None,
@@ -277,7 +285,7 @@ class FaceRenderer:
         return self._offscreen[key]
 
     def _render_here(self, vertices, view, size, skin_color, iris_color, only, cut_above_y,
-                     antialias=True, brow_thickness=1.0) -> RenderResult:
+                     antialias=True, brow_thickness=1.0, colors=None) -> RenderResult:
         geo = self._geometry
         normals = geo.vertex_normals(vertices)
         renderer = self._renderer(size, size, antialias)
@@ -285,17 +293,19 @@ class FaceRenderer:
             # Animation path: one scene per look, size and renderer (GL objects
             # belong to one context), its vertex buffers rewritten in place.
             key = (size, None if skin_color is None else tuple(skin_color),
-                   None if iris_color is None else tuple(iris_color), only, antialias, brow_thickness)
+                   None if iris_color is None else tuple(iris_color), only, antialias, brow_thickness,
+                   None if colors is None else hash(colors.tobytes()))
             if key not in self._scenes:
                 if len(self._scenes) > 16:  # many looks tried in one session: free the GL buffers
                     self._release_scenes()
                 self._scenes[key] = self._build_scene(vertices, normals, skin_color, iris_color, only, None,
-                                                      brow_thickness)
+                                                      brow_thickness, colors)
             staged = self._scenes[key]
             renderer._platform.make_current()
             self._upload(staged, vertices, normals)
         else:
-            staged = self._build_scene(vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness)
+            staged = self._build_scene(vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness,
+                                       colors)
         scene, prims, camera, lights = staged
         pose = camera_pose(view)
         scene.set_pose(camera, pose)
@@ -305,11 +315,13 @@ class FaceRenderer:
         return RenderResult(color=np.ascontiguousarray(color[:, :, :3]), depth=depth,
                             camera_pose=pose, yfov=camera.camera.yfov)
 
-    def _build_scene(self, vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness=1.0):
+    def _build_scene(self, vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness=1.0,
+                     colors=None):
         import pyrender
 
         geo = self._geometry
-        rgba = geo.colors(skin_color, iris_color, brow_thickness)
+        rgba = (geo.colors(skin_color, iris_color, brow_thickness) if colors is None
+                else np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32))
         scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.18, 0.17, 0.17])
         prims = []
         for style, used, local in geo.styles:
