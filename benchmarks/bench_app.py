@@ -38,7 +38,7 @@ SLIDERS = ("Nose length", "Mouth width", "Face width", "Chin length", "Eye separ
 
 
 def screenshots(context, url: str, out: Path) -> list[Path]:
-    """Screenshots of the Random, Identikit (after some requests) and Export pages."""
+    """Screenshots of the Random, Identikit (after some requests), Photo and Export pages."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     page = open_page(context, f"{url}/")
@@ -51,6 +51,24 @@ def screenshots(context, url: str, out: Path) -> list[Path]:
     page.wait_for_timeout(1500)
     paths.append(out / "app_identikit.png")
     page.screenshot(path=str(paths[-1]))
+    # the Photo page, with a studio face rendered as the "photo" (no third-party photo in the gallery)
+    from PIL import Image
+
+    from studio.studio import Studio
+
+    s = Studio()
+    face = s.random_faces(1, seed=21, sigma=2.0)[0]
+    photo = out / ".portrait.jpg"
+    Image.fromarray(s.renderer.render(face.vertices, "three_quarter", 700).color).save(photo, quality=92)
+    ph = context.new_page()
+    ph.goto(f"{url}/photo")
+    ph.get_by_text("Upload a photo").wait_for(timeout=120_000)
+    ph.locator('input[type="file"]').first.set_input_files(str(photo))
+    ph.get_by_text("fitted landmarks off by").wait_for(timeout=180_000)
+    ph.wait_for_timeout(3000)
+    paths.append(out / "app_photo.png")
+    ph.screenshot(path=str(paths[-1]))
+    photo.unlink()
     page.locator('[data-testid="stSidebarNavLink"]', has_text="Export").click()
     page.get_by_role("heading", name="Export").wait_for(timeout=60_000)
     page.get_by_role("button", name="GLB").wait_for(timeout=60_000)

@@ -197,3 +197,30 @@ def test_app_command_checks_the_port():
     for bad in (80, 70000, "8501"):
         with pytest.raises(StudioError, match="port"):
             app_command(bad)
+
+
+def test_photo_page_waits_for_an_upload():
+    at = page_test("photo")
+    assert not at.exception and "Upload a photo" in at.info[0].value
+
+
+def test_photo_face_from_uploaded_bytes(studio, tmp_path):
+    face = studio.random_faces(1, seed=4, sigma=2.0)[0]
+    r = studio.renderer.render(face.vertices, "front", 480)
+    buf = io.BytesIO()
+    Image.fromarray(r.color).save(buf, format="JPEG", quality=92)
+    uv, _ = r.project(face.vertices[studio.mesh.landmarks68])
+    from studio.photo.landmark_file import pts_text
+
+    made, result = state.photo_face(buf.getvalue(), "me.jpg", pts_text(uv - 0.5).encode(), "me.pts", 0)
+    assert made.generator["name"] == "photo" and made.texture is not None and made.name == "me"
+    files = state.downloads(made, "me")
+    with zipfile.ZipFile(io.BytesIO(files.obj_zip)) as z:
+        assert sorted(z.namelist()) == ["me.mtl", "me.obj", "me_skin.png"]
+    length = int.from_bytes(files.glb[12:16], "little")
+    assert json.loads(files.glb[20:20 + length]).get("images")
+    p = mesh_payload(made)
+    colors = np.frombuffer(p["colors"], np.uint8).reshape(-1, 3)
+    assert colors.std() > 5  # the photo's colours, not one flat skin tone
+    with pytest.raises(StudioError, match="not an image"):
+        state.photo_face(b"nope", "x.jpg", None, None, 0)

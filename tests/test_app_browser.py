@@ -113,3 +113,26 @@ def test_two_browser_sessions_render_side_by_side(browser, app_url):
     finally:
         for c in contexts:
             c.close()
+
+
+def test_photo_page_upload_gives_a_textured_face(context, app_url, tmp_path, studio):
+    from PIL import Image
+
+    face = studio.random_faces(1, seed=12, sigma=2.0)[0]
+    r = studio.renderer.render(face.vertices, "front", 600)
+    photo = tmp_path / "portrait.jpg"
+    Image.fromarray(r.color).save(photo, quality=92)
+    page = context.new_page()
+    page.goto(f"{app_url}/photo")
+    page.get_by_text("Upload a photo").wait_for(timeout=120_000)
+    page.locator('input[type="file"]').first.set_input_files(str(photo))
+    page.get_by_text("fitted landmarks off by").wait_for(timeout=180_000)
+    page.wait_for_selector('[data-testid="stImage"] img', timeout=60_000)
+    assert viewer_state(page)["vertices"] > 20000
+    with page.expect_download(timeout=60_000) as info:
+        page.get_by_role("button", name="Landmarks (.pts)").click()
+    path = tmp_path / "found.pts"
+    info.value.save_as(path)
+    from studio.photo.landmark_file import read_landmarks
+
+    assert read_landmarks(path).shape == (68, 2)

@@ -39,6 +39,8 @@ def mesh_payload(face, vertices: np.ndarray | None = None) -> dict:
     a = face.appearance
     triangles, normals, colors = face.studio.renderer.surface(vertices, a.skin_color, a.iris_color,
                                                               a.eyebrow_thickness)
+    if face.texture is not None:  # a photo face: its texture, sampled at the vertices
+        colors = np.rint(np.clip(face._textured_colors, 0, 1) * 255).astype(np.uint8)
     if len(vertices) > np.iinfo(np.uint16).max:
         raise StudioError("the 3D view takes meshes of up to 65535 vertices")
     used = vertices[np.unique(triangles)]
