@@ -33,7 +33,7 @@ def app_command(port: int = 8501, host: str = "127.0.0.1", browser: bool = False
             "--browser.gatherUsageStats", "false",
             "--server.fileWatcherType", "none",
             "--client.toolbarMode", "minimal",
-            "--server.maxUploadSize", "2",  # MB: FDP files are small (photos come later)
+            "--server.maxUploadSize", "40",  # MB: camera photos (FDP and landmark files are checked smaller)
             "--global.developmentMode", "false"]
 
 
