@@ -45,9 +45,8 @@ def main() -> None:
     ap.add_argument("--synthetic", type=int, default=100)
     args = ap.parse_args()
     from studio.photo.detect import detect_faces
-    from studio.photo.fit import fit_landmarks
     from studio.photo.image import read_photo
-    from studio.photo.pipeline import NME_POINTS
+    from studio.photo.pipeline import NME_POINTS, fit_from_estimate
     from studio.photo.synthetic import similarity_aligned, synthetic_face
     from studio.studio import Studio
 
@@ -56,8 +55,7 @@ def main() -> None:
     encoder = studio.photo_encoder
 
     def fit(points, focal_px=None):
-        first = encoder.estimate(points)[1]
-        return fit_landmarks(model, points, focal_px=focal_px, start=first)
+        return fit_from_estimate(model, points, encoder, focal_px)
 
     rows = []
     print(f"Face Studio photo benchmark - {platform.node()}, Python {platform.python_version()}")

@@ -255,7 +255,7 @@ class Studio:
         return EigenEncoder.train(self.landmark_model, db.coefficients, db.fdps)
 
     def photo(self, source, landmarks=None, face: int | None = None, backend: str = "mediapipe",
-              name: str | None = None, texture: bool = True):
+              name: str | None = None, texture: bool = True, landmarks_name: str | None = None):
         """A face from one photo.
 
         Parameters
@@ -272,6 +272,8 @@ class Studio:
             The face's file name stem (default: the photo's).
         texture : bool
             Bake the photo into the skin's UV layout (``face.texture``).
+        landmarks_name : str, optional
+            File name of landmarks given as bytes (its extension tells the format).
 
         Returns
         -------
@@ -284,8 +286,10 @@ class Studio:
         photo = read_photo(source, name=None if not isinstance(source, (bytes, bytearray)) else (name or "photo"))
         source_text = "file"
         if landmarks is not None and not isinstance(landmarks, np.ndarray):
-            source_text = f"file {Path(landmarks).name}" if not isinstance(landmarks, (bytes, bytearray)) else "file"
-            landmarks = read_landmarks(landmarks, photo.size)
+            given_bytes = isinstance(landmarks, (bytes, bytearray))
+            file_name = (landmarks_name or "landmarks") if given_bytes else Path(landmarks).name
+            source_text = f"file {file_name}"
+            landmarks = read_landmarks(landmarks, photo.size, name=file_name)
         result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, source_text, face, backend,
                            self.photo_encoder)
         stem = name or Path(photo.name).name.split(".")[0] or "photo"

@@ -111,14 +111,6 @@ class ScanWeights:
     pupil_gain: float  #: pupil diameter change of a scan, mm
 
 
-def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues rotation matrices: axis (3,), angle (n,) -> (n, 3, 3)."""
-    axis = axis / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    angle = np.atleast_1d(angle)[:, None, None]
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
-
-
 def rotate_weighted(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """Rotate each point about an axis through ``pivot`` by its own angle (vectorised).
 

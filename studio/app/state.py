@@ -17,7 +17,7 @@ import streamlit as st
 from ..errors import StudioError
 from ..face import Face
 from ..io.fdp_file import fdp_bytes, parse_fdp_bytes
-from ..io.mesh_export import glb_bytes, mtl_text, obj_text, ply_bytes, png_bytes
+from ..io.mesh_export import glb_bytes, obj_files, ply_bytes
 from ..render.materials import Appearance
 from ..studio import Studio
 
@@ -47,14 +47,9 @@ def random_crowd(seed: int, sigma: float, count: int) -> list[Face]:
 @st.cache_resource(max_entries=8, show_spinner="Finding the face and fitting it…")
 def photo_face(data: bytes, name: str, landmarks: bytes | None, landmarks_name: str | None, face: int):
     """A face from uploaded bytes (cached by their content: a rerun does not refit)."""
-    from ..photo.image import read_photo
-    from ..photo.landmark_file import read_landmarks
-
-    given = None
-    if landmarks is not None:
-        given = read_landmarks(landmarks, read_photo(data, name).size, name=landmarks_name)
-    return studio().photo(data, landmarks=given, face=None if given is not None else face,
-                          name="".join(c for c in name.split(".")[0] if c.isalnum() or c in "-_") or "photo")
+    return studio().photo(data, landmarks=landmarks, face=None if landmarks is not None else face,
+                          name="".join(c for c in name.split(".")[0] if c.isalnum() or c in "-_") or "photo",
+                          landmarks_name=landmarks_name)
 
 
 def current_face() -> Face | None:
@@ -105,12 +100,9 @@ def downloads(face: Face, name: str) -> Downloads:
     mesh = face.studio.mesh
     fdp = fdp_bytes(face.fdps, face.generator, face.measures, face.appearance)
     buf = io.BytesIO()
-    skin = f"{name}_skin.png" if face.texture is not None else None
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr(f"{name}.obj", obj_text(face.vertices, mesh, f"{name}.mtl"))
-        z.writestr(f"{name}.mtl", mtl_text(face.appearance, skin))
-        if skin:
-            z.writestr(skin, png_bytes(face.texture))
+        for file_name, data in obj_files(name, face.vertices, mesh, face.appearance, face.texture).items():
+            z.writestr(file_name, data)
     png = io.BytesIO()
     face.panel(512).save(png, format="PNG")
     return Downloads(fdp, buf.getvalue(), glb_bytes(face.vertices, mesh, face.appearance, face.texture),

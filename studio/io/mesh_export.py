@@ -96,21 +96,26 @@ def png_bytes(texture: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def obj_files(stem: str, vertices: np.ndarray, mesh: GenericMesh | None = None,
+              appearance: Appearance | None = None, texture: np.ndarray | None = None) -> dict[str, bytes]:
+    """The OBJ's files by name: ``<stem>.obj``, ``<stem>.mtl`` and, with a skin
+    texture, ``<stem>_skin.png`` (which the MTL refers to)."""
+    mesh = mesh or load_generic_mesh()
+    skin = f"{stem}_skin.png" if texture is not None else None
+    files = {f"{stem}.obj": obj_text(vertices, mesh, f"{stem}.mtl").encode("utf-8"),
+             f"{stem}.mtl": mtl_text(appearance, skin).encode("utf-8")}
+    if skin:
+        files[skin] = png_bytes(texture)
+    return files
+
+
 def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
               appearance: Appearance | None = None, texture: np.ndarray | None = None) -> list[Path]:
     """Write ``path`` (.obj) and its ``.mtl`` beside it, atomically (and
     ``<stem>_skin.png`` with a skin texture)."""
-    mesh = mesh or load_generic_mesh()
     path = Path(path)
-    mtl = path.with_suffix(".mtl")
-    written = [path, mtl]
-    skin = None
-    if texture is not None:
-        skin = f"{path.stem}_skin.png"
-        written.append(write_bytes_atomic(path.with_name(skin), png_bytes(texture)))
-    write_bytes_atomic(mtl, mtl_text(appearance, skin).encode("utf-8"))
-    write_bytes_atomic(path, obj_text(vertices, mesh, mtl.name).encode("utf-8"))
-    return written
+    return [write_bytes_atomic(path.with_name(name), data)
+            for name, data in obj_files(path.stem, vertices, mesh, appearance, texture).items()]
 
 
 def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np.ndarray:

@@ -12,11 +12,15 @@ the sliding contour.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..constants import PHOTO_ENCODER_RIDGE, PHOTO_ENCODER_SEED, PHOTO_ENCODER_VARIANCE, PHOTO_ENCODER_VIEWS
 from ..errors import StudioError
+
+if TYPE_CHECKING:
+    from .fit import LandmarkModel
 
 
 def normalise(points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
@@ -82,7 +86,7 @@ class EigenEncoder:
         deltas = mesh.identity_deltas[:, rows].astype(np.float64)  # (M, 68 + B, 3)
         ex = model.expression_deltas[:, rows].astype(np.float64)  # (E, 68 + B, 3)
         neutral = mesh.vertices[rows] + np.einsum("nm,mkd->nkd", coefficients, deltas)
-        samples, targets, weights = [], [], []
+        samples, targets = [], []
         for copy in range(PHOTO_ENCODER_VIEWS):
             for n, shape in enumerate(neutral):
                 if copy:  # seen turned, with a mild expression (the first copy: frontal, neutral)
@@ -108,9 +112,9 @@ class EigenEncoder:
         var = np.cumsum(sv ** 2) / np.sum(sv ** 2)
         k = int(np.searchsorted(var, PHOTO_ENCODER_VARIANCE) + 1)
         basis = vt[:k]
-        codes = x @ basis.T
-        codes = codes / np.maximum(codes.std(axis=0), 1e-12)  # unit variance: one ridge weight fits all
-        scale = (x @ basis.T).std(axis=0)
+        raw = x @ basis.T
+        scale = np.maximum(raw.std(axis=0), 1e-12)
+        codes = raw / scale  # unit variance: one ridge weight fits all
         design = np.c_[codes, np.ones(len(codes))]
         reg = PHOTO_ENCODER_RIDGE * np.eye(k + 1)
         reg[-1, -1] = 0.0

@@ -81,8 +81,9 @@ class LandmarkModel:
     def band_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rows(self.band)
 
-    @cached_property
+    @property
     def expression_deltas(self) -> np.ndarray:
+        """(E, V, 3) the mesh's expression offsets (loaded once by the mesh)."""
         return self.mesh.expression_deltas
 
     @cached_property

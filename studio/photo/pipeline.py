@@ -58,6 +58,16 @@ class PhotoResult:
         return float(np.linalg.norm(r[idx] - x[idx], axis=1).mean() / iod)
 
 
+def fit_from_estimate(model: LandmarkModel, landmarks: np.ndarray, encoder=None,
+                      focal_px: float | None = None) -> PhotoFit:
+    """The landmark fit, started from the encoder's first estimate (the paper's
+    eigen-encoding) when one is given. Centring the prior there too fitted
+    synthetic faces better but rendered, perspective ones worse than the mean
+    face, so the fit only starts there."""
+    first = None if encoder is None else encoder.estimate(landmarks)[1]
+    return fit_landmarks(model, landmarks, focal_px=focal_px, start=first)
+
+
 def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | None = None,
               landmark_source: str = "file", face_index: int | None = None,
               backend: str = "mediapipe", encoder=None) -> PhotoResult:
@@ -73,9 +83,7 @@ def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | 
     face_index : int, optional
         Which detected face (0 = the largest, most frontal); default 0.
     encoder : EigenEncoder, optional
-        The first estimate (the paper's eigen-encoding): the fit starts from
-        its identity. (Centring the prior there fitted synthetic faces better
-        but rendered, perspective ones worse than the mean face.)
+        The first estimate: see :func:`fit_from_estimate`.
     """
     found: tuple[DetectedFace, ...] = ()
     index = 0
@@ -92,8 +100,7 @@ def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | 
     elif face_index not in (None, 0):
         raise StudioError("face: choose a face only when the landmarks are detected, not given")
     landmarks = check_landmarks(landmarks, photo.size, photo.name)
-    first = None if encoder is None else encoder.estimate(landmarks)[1]
-    fit = fit_landmarks(model, landmarks, focal_px=photo.focal_px, start=first)
+    fit = fit_from_estimate(model, landmarks, encoder, photo.focal_px)
     neutral = model.mesh.identity_vertices(fit.identity)
     return PhotoResult(fit, photo, fdps.positions(neutral), landmark_source, found, index)
 

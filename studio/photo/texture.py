@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from ..constants import (PHOTO_TEXTURE_DEPTH_TOLERANCE_MM, PHOTO_TEXTURE_FACING_FULL, PHOTO_TEXTURE_FACING_MIN,
                          PHOTO_TEXTURE_SIZE)
+from ..calibration.untangle import triangle_normals
 from ..errors import StudioError
 from ..generic.mesh import GenericMesh
 from .fit import PhotoFit
@@ -126,8 +127,7 @@ def mirror_vertices(mesh: GenericMesh) -> np.ndarray:
 
 
 def _vertex_normals(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
-    fn = np.cross(b - a, c - a)
+    fn = triangle_normals(v, tris)  # area-weighted
     vn = np.zeros_like(v)
     for k in range(3):
         np.add.at(vn, tris[:, k], fn)
