@@ -135,8 +135,14 @@ PHOTO_LANDMARK_NOISE = 0.02
 #: they pushed identities to the population's edge (photos' identity norm
 #: 10-14 at 1, 6-10 at 0.3, with the same reprojection error).
 PHOTO_CONTOUR_WEIGHT = 0.3
-#: Height of the rows in which the face's outline is sought (mm of the generic face).
-PHOTO_CONTOUR_ROW_MM = 2.0
+#: How far below the chin (mm of the generic face) the contour band reaches:
+#: under the jaw, whose lower edge is the outline of a turned or raised head.
+PHOTO_CONTOUR_BELOW_CHIN_MM = 35.0
+#: Angle between the rays along which the face's outline is sought (degrees).
+PHOTO_CONTOUR_RAY_DEG = 1.0
+#: The band's normals (which side faces the camera) are recomputed every this
+#: many fit iterations (every 1, 2 or 4 gave the same benchmark errors).
+PHOTO_CONTOUR_NORMALS_EVERY = 4
 #: Photos larger than this many megapixels are refused before decoding (a
 #: guard against decompression bombs; a 50 MP camera photo is fine).
 PHOTO_MAX_MEGAPIXELS = 50.0

@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 
 from studio.errors import StudioError
-from studio.photo.fit import LandmarkModel, fit_landmarks
+from studio.photo.fit import JAW, LandmarkModel, fit_landmarks
 from studio.photo.image import read_photo
 from studio.photo.landmark_file import landmarks_document, pts_text, read_landmarks
 from studio.photo.synthetic import similarity_aligned, synthetic_face
@@ -172,8 +172,12 @@ def test_fit_reproduces_synthetic_faces(studio, lmodel, rng):
         got = fdps.positions(studio.mesh.identity_vertices(f.identity))[rows]
         fit_err.append(np.linalg.norm(similarity_aligned(got, true) - true, axis=1).mean())
         base_err.append(np.linalg.norm(similarity_aligned(mean_face, true) - true, axis=1).mean())
-        reproj.append(np.sqrt(((f.reprojected - s.landmarks) ** 2).sum(axis=1).mean()))
-    assert np.mean(reproj) < 3.0  # pixels, with 1 px noise
+        err = np.linalg.norm(f.reprojected - s.landmarks, axis=1)
+        reproj.append((np.sqrt((err[17:] ** 2).mean()), err[list(JAW)].mean()))
+    inner, contour = np.mean(reproj, axis=0)
+    assert inner < 2.5  # RMS pixels of points 17-67, with 1 px noise
+    # contour landmarks match the nearest outline vertex: a few pixels along the outline remain
+    assert contour < 6.0
     assert np.mean(fit_err) < 1.6  # mm (benchmark: 100 faces, target 1.5)
     assert np.mean(fit_err) < 0.65 * np.mean(base_err)
 

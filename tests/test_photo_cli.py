@@ -44,7 +44,7 @@ def rendered(studio, tmp_path_factory):
 
     model = studio.landmark_model
     band, _ = r.project(face.vertices[model.band])
-    uv[list(JAW)] = band[contour_matches(model, band, uv[list(JAW)], np.array([1.0, 0.0]))]
+    uv[list(JAW)] = band[contour_matches(model, band, uv, np.eye(3), model.band_normals(face.vertices[model.band]))]
     (folder / "face.pts").write_text(pts_text(uv - 0.5))
     return face, path, folder / "face.pts"
 

@@ -98,7 +98,7 @@ class EigenEncoder:
                     rot = np.eye(3)
                 flat = shape[:, :2] * np.array([1.0, -1.0])  # image y down
                 face, band = flat[:68].copy(), flat[68:]
-                face[list(JAW)] = band[contour_matches(model, band, face[list(JAW)], np.array([rot[0, 0], -rot[1, 0]]))]
+                face[list(JAW)] = band[contour_matches(model, band, face, np.eye(3), model.band_normals(shape[68:]))]
                 samples.append(face)
                 targets.append(n)
         flat2d = np.stack(samples)

@@ -9,8 +9,9 @@ Each iteration
    affine estimate),
 2. re-chooses the jaw-contour correspondences: a photo's contour landmarks
    (0-16 but the chin, 8) lie on the face's outline, which moves over the
-   skin as the head turns, so each takes the nearest outline vertex (the
-   outermost of each row of a band of cheek and jaw skin) on its side,
+   skin as the head turns, so each takes the nearest outline vertex on its
+   side (the outline: the outermost vertices facing the camera, along rays
+   from the face's centre, of a band of cheek, jaw and under-jaw skin),
 3. solves identity (ridge prior, N(0, 1) weights) and expression weights
    (bounded 0..1, a small L2 prior) for that camera, by one bounded linear
    least-squares problem.
@@ -25,8 +26,10 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.sparse as sp
 
-from ..constants import (PHOTO_CONTOUR_ROW_MM, PHOTO_CONTOUR_WEIGHT, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS,
+from ..constants import (PHOTO_CONTOUR_BELOW_CHIN_MM, PHOTO_CONTOUR_NORMALS_EVERY, PHOTO_CONTOUR_RAY_DEG,
+                         PHOTO_CONTOUR_WEIGHT, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS,
                          PHOTO_IDENTITY_LIMIT, PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE)
 from ..errors import StudioError
 from ..generic.mesh import GenericMesh
@@ -51,27 +54,41 @@ class LandmarkModel:
         v = mesh.vertices
         face = np.arange(*mesh.groups["face"])
         lm = v[self.landmarks]
-        # the contour band: face skin between the jaw line and the eyes, outside the mouth and nose
+        # the contour band: cheek and jaw skin from the eyes down to under the
+        # jaw (whose lower edge is the outline of a turned or raised head),
+        # outside the mouth and nose, in front of the ears (a photo's contour
+        # follows cheek and jaw, not ear)
         eye_y = lm[[36, 45], 1].mean()
         chin_y = lm[8, 1]
         width = abs(lm[0, 0] - lm[16, 0])
-        # in front of the ears (the outline a photo's contour follows is cheek and jaw, not ear)
-        front = (v[face, 2] > lm[[0, 16], 2].mean() - 15.0) & (np.abs(v[face, 0]) < 0.5 * width + 8.0)
-        band = face[(v[face, 1] < eye_y) & (v[face, 1] > chin_y - 5.0) & (np.abs(v[face, 0]) > 0.12 * width) & front]
+        x, y, z = v[face].T
+        front = (z > lm[[0, 16], 2].mean() - 15.0) & (np.abs(x) < 0.5 * width + 8.0)
+        lateral = (np.abs(x) > 0.12 * width) | (y < chin_y - 3.0)
+        band = face[front & lateral & (y < eye_y) & (y > chin_y - PHOTO_CONTOUR_BELOW_CHIN_MM)]
         self.band = band
-        self.band_side = np.sign(v[band, 0])  # +1 the subject's left
-        # rows of the band (by height), per side: the outline is sought row by row
-        row = np.floor((v[band, 1] - v[band, 1].min()) / PHOTO_CONTOUR_ROW_MM).astype(int)
-        self.band_rows_of = {side: [np.flatnonzero((row == r) & (self.band_side == side))
-                                    for r in np.unique(row)
-                                    if ((row == r) & (self.band_side == side)).any()]
-                             for side in (-1, 1)}
+        self.band_side = np.where(v[band, 0] >= 0, 1, -1)  # +1 the subject's left
+        # the band's own triangles and edges, for its normals and outline
+        local = np.full(mesh.n_vertices, -1, dtype=np.int64)
+        local[band] = np.arange(len(band))
+        tris = local[mesh.triangles]
+        tris = tris[(tris >= 0).all(axis=1)]
+        self.band_triangles = tris
+        self.band_edges = np.unique(np.sort(np.r_[tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]], axis=1), axis=0)
+        self._band_incidence = sp.csr_matrix(
+            (np.ones(tris.size), (tris.ravel(), np.repeat(np.arange(len(tris)), 3))), shape=(len(band), len(tris)))
+
+    def band_normals(self, points: np.ndarray) -> np.ndarray:
+        """(B, 3) unit vertex normals of the band at its positions ``points`` (B, 3)."""
+        t = self.band_triangles
+        a, b, c = points[t[:, 0]], points[t[:, 1]], points[t[:, 2]]
+        n = self._band_incidence @ np.cross(b - a, c - a)
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
     def rows(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mean positions (n, 3), identity basis (n, 3, I) and expression basis (n, 3, E) of vertices."""
         ids = self.mesh.identity_deltas[: self.n_id, vertices].transpose(1, 2, 0).astype(np.float64)
         ex = self.expression_deltas[:, vertices].transpose(1, 2, 0).astype(np.float64)
-        return self.mesh.vertices[vertices], ids, ex
+        return self.mesh.vertices[vertices], np.ascontiguousarray(ids), np.ascontiguousarray(ex)
 
     @cached_property
     def landmark_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -143,38 +160,56 @@ class PhotoFit:
         return float(yaw), float(pitch), float(roll)
 
 
-def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, contour: np.ndarray,
-                    across: np.ndarray) -> np.ndarray:
+def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, landmarks: np.ndarray,
+                    rotation: np.ndarray, band_normals: np.ndarray) -> np.ndarray:
     """Band vertex (index into ``model.band``) for each sliding contour landmark.
 
-    The outline of the face in the image is, row by row of the band, its
-    outermost vertex on each side; each contour landmark takes the nearest
-    outline vertex on its side (landmarks 0-7 are on the subject's right).
+    A photo's contour landmarks lie on the face's outline, which moves over
+    the skin as the head turns: the cheek's side, the jaw's lower edge. The
+    outline is taken as the band's outermost vertices facing the camera along
+    rays from the face's centre (the mean of landmarks 27-67), one ray per
+    ``PHOTO_CONTOUR_RAY_DEG``; each
+    landmark takes the nearest outline vertex on its side (landmarks 0-7 are
+    on the subject's right).
 
     Parameters
     ----------
     band_pixels : (B, 2) float
         The band's vertices in the image.
-    contour : (16, 2) float
-        Landmarks 0-7 and 9-16, pixels.
-    across : (2,) float
-        Image direction of the model's +x axis (the subject's left), so that
-        "outermost" turns with the head's roll.
+    landmarks : (68, 2) float
+        Pixels; the contour ones (``JAW``) are matched.
+    rotation : (3, 3) float
+        Model to camera; its last row is the direction towards the camera.
+    band_normals : (B, 3) float
+        The band's unit normals in the model (:meth:`LandmarkModel.band_normals`).
+
+    Returns
+    -------
+    (16,) int
+        For ``JAW`` in order.
     """
+    contour = landmarks[list(JAW)]
+    centre = landmarks[27:].mean(axis=0)
+    facing = np.flatnonzero(band_normals @ rotation[2] > 0.0)
+    if len(facing) < 2:
+        facing = np.arange(len(band_pixels))
+    d = band_pixels[facing] - centre
+    # angles from the image direction of the model's +x, so that the rays turn with the head
+    across = np.array([rotation[0, 0], -rotation[1, 0]])
+    across /= max(float(np.linalg.norm(across)), 1e-12)
+    u, v = d @ across, d @ np.array([-across[1], across[0]])
+    ray = np.floor((np.degrees(np.arctan2(v, u)) + 180.0) / PHOTO_CONTOUR_RAY_DEG).astype(np.int64)
+    radius = np.hypot(u, v)
+    order = np.lexsort((-radius, ray))  # by ray, outermost first
+    first = np.r_[True, ray[order][1:] != ray[order][:-1]]
+    outline = facing[order[first]]
     out = np.empty(len(contour), dtype=np.int64)
-    outline = {}
-    d = np.asarray(across, dtype=np.float64)
-    d = d / max(np.linalg.norm(d), 1e-12)
-    for side in (-1, 1):
-        rows = model.band_rows_of[side]
-        u = band_pixels @ d
-        # outermost per row: least along `across` on the subject's right, most on the left
-        best = [r[np.argmin(u[r])] if side < 0 else r[np.argmax(u[r])] for r in rows]
-        outline[side] = np.array(best)
-    for n, point in enumerate(contour):
-        side = -1 if n < 8 else 1
-        cand = outline[side]
-        out[n] = cand[np.argmin(np.linalg.norm(band_pixels[cand] - point, axis=1))]
+    for side, rows in ((-1, slice(0, 8)), (1, slice(8, 16))):
+        cand = outline[model.band_side[outline] == side]
+        if not len(cand):
+            cand = outline
+        dist = np.linalg.norm(band_pixels[cand][None] - contour[rows][:, None], axis=2)
+        out[rows] = cand[np.argmin(dist, axis=1)]
     return out
 
 
@@ -239,6 +274,8 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     verts = model.landmarks.copy()
     mean, ids, ex = (a.copy() for a in model.landmark_rows)
     band_mean, band_ids, band_ex = model.band_rows
+    # flat copies for the band's per-iteration shape (one matrix-vector product each)
+    band_ids_flat, band_ex_flat = band_ids.reshape(-1, band_ids.shape[2]), band_ex.reshape(-1, band_ex.shape[2])
     alpha = np.zeros(model.n_id) if start is None else np.asarray(start, dtype=np.float64)[: model.n_id].copy()
     centre = np.zeros(model.n_id) if prior_mean is None else np.asarray(prior_mean, dtype=np.float64)[: model.n_id]
     beta = np.zeros(model.n_ex)
@@ -254,16 +291,19 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     if w.shape != (68,) or not np.isfinite(w).all() or (w < 0).any():
         raise StudioError("weights must be 68 finite non-negative numbers")
     wrow = np.repeat(w, 2)
+    bound = None  # the active bounds, carried from one iteration to the next
     c = np.ones(68)  # perspective magnification per landmark (1: scaled orthographic)
     t = x.mean(axis=0)
-    for _ in range(iterations):
+    for it in range(iterations):
         shape = mean + ids @ alpha + ex @ beta
         s, rot, t = _camera(shape, t + (x - t) / c[:, None])
         c = _magnification(shape, s, rot, focal_px)
         # contour: the nearest outline vertex of the band on each landmark's side
-        band = band_mean + band_ids @ alpha + band_ex @ beta
+        band = band_mean + (band_ids_flat @ alpha + band_ex_flat @ beta).reshape(-1, 3)
         proj = _project(band, s, rot, t, _magnification(band, s, rot, focal_px))
-        for k, j in zip(JAW, contour_matches(model, proj, x[list(JAW)], np.array([rot[0, 0], -rot[1, 0]]))):
+        if it % PHOTO_CONTOUR_NORMALS_EVERY == 0:  # they turn little between iterations
+            normals = model.band_normals(band)
+        for k, j in zip(JAW, contour_matches(model, proj, x, rot, normals)):
             verts[k] = model.band[j]
             mean[k], ids[k], ex[k] = band_mean[j], band_ids[j], band_ex[j]
         # linear solve for identity and expression with this camera
@@ -273,7 +313,8 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
         b = (x - t - c[:, None] * (mean @ p2.T)).reshape(-1) * wrow / sigma
         a = np.c_[a_id, a_ex] * wrow[:, None] / sigma
         prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex, PHOTO_EXPRESSION_PRIOR ** 2)]
-        sol = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ b + np.r_[prior[:n_id] * centre, np.zeros(n_ex)], lo, hi)
+        sol, bound = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ b + np.r_[prior[:n_id] * centre, np.zeros(n_ex)],
+                                    lo, hi, bound)
         alpha, beta = sol[:n_id], sol[n_id:]
     shape = mean + ids @ alpha + ex @ beta
     s, rot, t = _camera(shape, t + (x - t) / c[:, None])
@@ -292,15 +333,21 @@ def _magnification(points: np.ndarray, s: float, rot: np.ndarray, focal_px: floa
     return 1.0 / np.maximum(1.0 - s * z / focal_px, 0.2)
 
 
-def _bounded_ridge(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, passes: int = 10) -> np.ndarray:
+def _bounded_ridge(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   start: np.ndarray | None = None, passes: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """argmin x'Hx/2 - g'x with lo <= x <= hi: an active-set loop on the normal
     equations (the problem is small, so this is far faster than a general
-    bounded solver)."""
+    bounded solver).
+
+    ``start`` (n,) int, -1 / 0 / +1: the bounds to begin with (at lo / free /
+    at hi), e.g. the previous solve's; returns (x, those bounds at the end).
+    """
     n = len(g)
-    fixed = np.zeros(n, dtype=bool)
-    value = np.zeros(n)
+    state = np.zeros(n, dtype=np.int8) if start is None else start.copy()
     x = np.zeros(n)
     for _ in range(passes):
+        fixed = state != 0
+        value = np.where(state < 0, lo, hi)
         keep = ~fixed
         rhs = g[keep] - h[np.ix_(keep, fixed)] @ value[fixed]
         try:
@@ -310,13 +357,11 @@ def _bounded_ridge(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray,
         x[fixed] = value[fixed]
         low, high = keep & (x < lo), keep & (x > hi)
         grad = g - h @ x  # release bounds the gradient pulls away from
-        release = fixed & (((value == lo) & (grad > 0)) | ((value == hi) & (grad < 0)))
+        release = ((state < 0) & (grad > 0)) | ((state > 0) & (grad < 0))
         if not low.any() and not high.any() and not release.any():
             break
-        fixed[low], value[low] = True, lo[low]
-        fixed[high], value[high] = True, hi[high]
-        fixed[release] = False
-    return np.clip(x, lo, hi)
+        state[low], state[high], state[release] = -1, 1, 0
+    return np.clip(x, lo, hi), state
 
 
 def _project(points: np.ndarray, s: float, rot: np.ndarray, t: np.ndarray, c: np.ndarray | None = None) -> np.ndarray:

@@ -49,7 +49,7 @@ def synthetic_face(model: LandmarkModel, rng: np.random.Generator, yaw_max: floa
 
     x = project(posed[mesh.landmarks68])
     band = project(posed[model.band])
-    for k, j in zip(JAW, contour_matches(model, band, x[list(JAW)], np.array([rot[0, 0], -rot[1, 0]]))):
+    for k, j in zip(JAW, contour_matches(model, band, x, rot, model.band_normals(posed[model.band]))):
         x[k] = band[j]
     x = x + rng.normal(0.0, noise_px, size=x.shape)
     return SyntheticFace(x, identity, expression, rot, neutral)
