@@ -224,3 +224,32 @@ def test_photo_face_from_uploaded_bytes(studio, tmp_path):
     assert colors.std() > 5  # the photo's colours, not one flat skin tone
     with pytest.raises(StudioError, match="not an image"):
         state.photo_face(b"nope", "x.jpg", None, None, 0)
+
+
+def test_landmark_editor_payload_and_checks(rng):
+    import base64
+    import io as _io
+
+    from PIL import Image
+
+    from studio.app.landmark_editor import MAX_SIDE, edited_landmarks, editor_payload
+
+    pixels = rng.integers(0, 255, size=(1500, 1200, 3), dtype=np.uint8)
+    points = rng.uniform(100, 1000, size=(68, 2))
+    p = editor_payload(pixels, points, points + 1)
+    shown = Image.open(_io.BytesIO(base64.b64decode(p["image"].split(",", 1)[1])))
+    assert max(shown.size) == MAX_SIDE and (p["photo_width"], p["photo_height"]) == (1200, 1500)
+    np.testing.assert_allclose(p["landmarks"], points, atol=0.005)
+    got, nonce = edited_landmarks({"landmarks": points.tolist(), "nonce": 7}, (1200, 1500))
+    assert nonce == 7 and np.allclose(got, points)
+    assert edited_landmarks(None, (1200, 1500)) is None
+    bad = points.copy()
+    bad[3] = np.nan
+    cases = [({"landmarks": points[:67].tolist(), "nonce": 1}, "68 finite"),
+             ({"landmarks": bad.tolist(), "nonce": 1}, "68 finite"),
+             ({"landmarks": (points + [0, 900]).tolist(), "nonce": 1}, "outside the photo"),
+             ({"landmarks": "nope", "nonce": 1}, "68 finite|not a list"),
+             ({"nonce": 1}, "not a list")]
+    for value, message in cases:
+        with pytest.raises(StudioError, match=message):
+            edited_landmarks(value, (1200, 1500))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import os
+import time
 
 import pytest
 import trimesh
@@ -136,3 +137,57 @@ def test_photo_page_upload_gives_a_textured_face(context, app_url, tmp_path, stu
     from studio.photo.landmark_file import read_landmarks
 
     assert read_landmarks(path).shape == (68, 2)
+
+
+def _editor_frame(page):
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        for frame in page.frames:
+            if "landmark_editor" in frame.url and frame.evaluate("() => (window.landmarkEditor || {}).renders || 0"):
+                return frame
+        page.wait_for_timeout(200)
+    raise RuntimeError("the page has no landmark editor frame")
+
+
+def test_photo_page_landmarks_are_dragged_and_refitted(context, app_url, tmp_path, studio):
+    from PIL import Image
+
+    from studio.photo.landmark_file import read_landmarks
+
+    face = studio.random_faces(1, seed=13, sigma=2.0)[0]
+    r = studio.renderer.render(face.vertices, "front", 600)
+    photo = tmp_path / "portrait.png"
+    Image.fromarray(r.color).save(photo)
+    page = context.new_page()
+    page.goto(f"{app_url}/photo")
+    page.get_by_text("Upload a photo").wait_for(timeout=120_000)
+    page.locator('input[type="file"]').first.set_input_files(str(photo))
+    page.get_by_text("fitted landmarks off by").wait_for(timeout=180_000)
+    editor = _editor_frame(page)
+    before = editor.evaluate("() => window.landmarkEditor.points.map((p) => p.slice())")
+    # drag the chin (landmark 8) down with the mouse
+    box = editor.locator('circle.mark[data-index="8"]').bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x, y + 12, steps=4)
+    page.mouse.up()
+    # and the right mouth corner (48) with the keyboard: three big steps left
+    editor.locator('circle.mark[data-index="48"]').focus()
+    for _ in range(3):
+        editor.locator('circle.mark[data-index="48"]').press("Shift+ArrowLeft")
+    assert editor.evaluate("() => window.landmarkEditor.moved") == 2
+    moved = editor.evaluate("() => window.landmarkEditor.points.map((p) => p.slice())")
+    assert moved[8][1] > before[8][1] + 3 and moved[48][0] < before[48][0] - 3
+    editor.get_by_role("button", name="Fit these landmarks").click()
+    page.get_by_text("dragged in the app").wait_for(timeout=120_000)
+    with page.expect_download(timeout=60_000) as info:
+        page.get_by_role("button", name="Landmarks (.pts)").click()
+    path = tmp_path / "edited.pts"
+    info.value.save_as(path)
+    got = read_landmarks(path)
+    assert abs(got[8, 1] - moved[8][1]) < 0.05 and abs(got[48, 0] - moved[48][0]) < 0.05
+    # back to the detector's landmarks
+    page.get_by_role("button", name="Back to the found landmarks").click()
+    page.get_by_text("dragged in the app").wait_for(state="detached", timeout=120_000)
+    assert not page.get_by_text("Traceback").count()
