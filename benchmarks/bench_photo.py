@@ -1,7 +1,7 @@
 """The single-photo generator: accuracy on real annotated photos and on
 synthetic faces with known answers, and speed.
 
-    .venv/bin/python benchmarks/bench_photo.py [--synthetic 100]
+    .venv/bin/python benchmarks/bench_photo.py [--synthetic 100] [--profiles 40]
 
 Figures (with the target and the ratio measured / target):
 
@@ -15,6 +15,9 @@ Figures (with the target and the ratio measured / target):
   expressions, yaw within ±30°, pitch within ±15°, 1 px landmark noise:
   after the fit and for the mean face, both after a similarity alignment
   (one photo under a scaled-orthographic camera cannot tell size);
+- the same with a second, profile photo of each synthetic person (yaw
+  75-90°, its far-side landmarks unseen), fitted with one identity, against
+  the front photo alone: overall and depth (z) error;
 - time of detection, fit and texture baking for a 1-megapixel photo.
 
 Every fit starts from the eigen-encoding's first estimate, as
@@ -43,6 +46,7 @@ PIPELINE_TARGET_S = 1.0
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--synthetic", type=int, default=100)
+    ap.add_argument("--profiles", type=int, default=40, help="synthetic people seen in front and profile")
     args = ap.parse_args()
     from studio.photo.detect import detect_faces
     from studio.photo.image import read_photo
@@ -104,6 +108,30 @@ def main() -> None:
              ("  reduction", f"{1 - e / b:.0%}", ">= 40%", f"{(1 - e / b) / 0.4:.2f}"),
              ("fit time (median)", f"{np.median(fit_times) * 1e3:.1f} ms", f"<= {FIT_TARGET_S * 1e3:.0f} ms",
               f"{np.median(fit_times) / FIT_TARGET_S:.2f}")]
+
+    # a second photo in profile (Fratarcangeli et al.): the same identity fitted to both
+    from studio.photo.fit import FitView, fit_views
+    from studio.photo.synthetic import synthetic_front_and_profile
+
+    rng = np.random.default_rng(27_182)  # held out as above
+    alone, both, z_alone, z_both, side_times = [], [], [], [], []
+    for _ in range(args.profiles):
+        front, side = synthetic_front_and_profile(model, rng)
+        true = fdps.positions(front.neutral)[face_rows]
+        first = encoder.estimate(front.landmarks)[1]
+        t = time.perf_counter()
+        pair = fit_views(model, [FitView(front.landmarks), FitView(side.landmarks)], start=first)
+        side_times.append(time.perf_counter() - t)
+        for f, err, z in ((fit(front.landmarks), alone, z_alone), (pair[0], both, z_both)):
+            got = similarity_aligned(fdps.positions(studio.mesh.identity_vertices(f.identity))[face_rows], true)
+            err.append(np.linalg.norm(got - true, axis=1).mean())
+            z.append(np.abs(got[:, 2] - true[:, 2]).mean())
+    a, p, za, zp = (float(np.mean(v)) for v in (alone, both, z_alone, z_both))
+    rows += [(f"front + profile: 3D FDP error ({args.profiles} people)", f"{p:.2f} mm", "-", "-"),
+             ("  the front alone", f"{a:.2f} mm", "-", f"{p / a:.2f}"),
+             ("front + profile: depth (z) error", f"{zp:.2f} mm", "-", "-"),
+             ("  the front alone", f"{za:.2f} mm", "-", f"{zp / za:.2f}"),
+             ("front + profile fit time (median)", f"{np.median(side_times) * 1e3:.0f} ms", "-", "-")]
 
     path, _ = annotated_photos()["breakingbad"]
     img = Image.open(path).convert("RGB")

@@ -78,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--landmarks", help="68-point landmarks (.pts or .json) instead of detecting them")
     p.add_argument("--face", type=_positive_int, default=None,
                    help="which detected face, 0 = the largest and most frontal (default)")
+    p.add_argument("--profile", metavar="IMG2",
+                   help="a second photo of the same person, profile or three-quarter view, to pin the depth")
+    p.add_argument("--profile-landmarks", metavar="FILE",
+                   help="the profile's 68 landmarks (.pts, or .json with null for points not seen) "
+                        "instead of detecting them")
     p.add_argument("--detector", default="mediapipe", help="landmark detector (default mediapipe)")
     p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
@@ -198,10 +203,13 @@ def run(args: argparse.Namespace) -> int:
               f"{face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
     elif args.command == "photo":
         face, files = studio.write_photo(args.out, args.image, args.landmarks, args.face, args.detector,
-                                         args.formats, args.size)
+                                         args.formats, args.size, args.profile, args.profile_landmarks)
         g = face.generator
+        side = g.get("profile")
+        also = "" if side is None else (f"; profile from {side['landmarks']} landmarks at yaw "
+                                        f"{side['yaw_pitch_roll_deg'][0]:.0f} deg")
         print(f"photo face from {g['landmarks']} landmarks: reprojection error {g['nme']:.3f} of the eye "
-              f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in g['yaw_pitch_roll_deg'])} deg; "
+              f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in g['yaw_pitch_roll_deg'])} deg{also}; "
               f"wrote {len(files)} files to {args.out}")
     elif args.command == "calibrate":
         face = studio.load_face(args.fdp_file)

@@ -143,6 +143,9 @@ PHOTO_CONTOUR_RAY_DEG = 1.0
 #: The band's normals (which side faces the camera) are recomputed every this
 #: many fit iterations (every 1, 2 or 4 gave the same benchmark errors).
 PHOTO_CONTOUR_NORMALS_EVERY = 4
+#: A photo's landmarks must show at least this many points to be fitted (a
+#: profile shows about half of the 68; the camera needs a few off-plane ones).
+PHOTO_MIN_VISIBLE = 12
 #: Photos larger than this many megapixels are refused before decoding (a
 #: guard against decompression bombs; a 50 MP camera photo is fine).
 PHOTO_MAX_MEGAPIXELS = 50.0

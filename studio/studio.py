@@ -255,7 +255,8 @@ class Studio:
         return EigenEncoder.train(self.landmark_model, db.coefficients, db.fdps)
 
     def photo(self, source, landmarks=None, face: int | None = None, backend: str = "mediapipe",
-              name: str | None = None, texture: bool = True, landmarks_name: str | None = None):
+              name: str | None = None, texture: bool = True, landmarks_name: str | None = None,
+              profile=None, profile_landmarks=None, profile_landmarks_name: str | None = None):
         """A face from one photo.
 
         Parameters
@@ -274,6 +275,13 @@ class Studio:
             Bake the photo into the skin's UV layout (``face.texture``).
         landmarks_name : str, optional
             File name of landmarks given as bytes (its extension tells the format).
+        profile : path or bytes, optional
+            A second photo of the same person, in profile or three-quarter
+            view: fitted with the same identity, it pins the face's depth.
+        profile_landmarks : path, bytes or (68, 2) array, optional
+            Its landmarks (JSON ``null`` / NaN: not seen); otherwise detected.
+        profile_landmarks_name : str, optional
+            As ``landmarks_name``, for ``profile_landmarks``.
 
         Returns
         -------
@@ -283,20 +291,30 @@ class Studio:
         from .photo.landmark_file import read_landmarks
         from .photo.pipeline import fit_photo
 
+        def given(points, photo, file_name, missing):
+            if points is None or isinstance(points, np.ndarray):
+                return points, "file"
+            file_name = (file_name or "landmarks") if isinstance(points, (bytes, bytearray)) else Path(points).name
+            return read_landmarks(points, photo.size, name=file_name, allow_missing=missing), f"file {file_name}"
+
         photo = read_photo(source, name=None if not isinstance(source, (bytes, bytearray)) else (name or "photo"))
-        source_text = "file"
-        if landmarks is not None and not isinstance(landmarks, np.ndarray):
-            given_bytes = isinstance(landmarks, (bytes, bytearray))
-            file_name = (landmarks_name or "landmarks") if given_bytes else Path(landmarks).name
-            source_text = f"file {file_name}"
-            landmarks = read_landmarks(landmarks, photo.size, name=file_name)
+        landmarks, source_text = given(landmarks, photo, landmarks_name, False)
+        side = side_text = None
+        if profile is not None:
+            side = read_photo(profile, name=None if not isinstance(profile, (bytes, bytearray)) else "profile")
+            profile_landmarks, side_text = given(profile_landmarks, side, profile_landmarks_name, True)
+        elif profile_landmarks is not None:
+            raise StudioError("profile landmarks given without a profile photo")
         result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, source_text, face, backend,
-                           self.photo_encoder)
+                           self.photo_encoder, side, profile_landmarks, side_text or "file")
         stem = name or Path(photo.name).name.split(".")[0] or "photo"
         stem = "".join(c for c in stem if c.isalnum() or c in "-_") or "photo"
         generator = {"name": "photo", "photo": photo.name, "landmarks": result.landmark_source,
                      "nme": round(result.nme(), 5), "yaw_pitch_roll_deg": [round(v, 2) for v in
                                                                             result.fit.yaw_pitch_roll_deg]}
+        if result.profile is not None:
+            generator["profile"] = {"photo": side.name, "landmarks": result.profile_source,
+                                    "yaw_pitch_roll_deg": [round(v, 2) for v in result.profile.yaw_pitch_roll_deg]}
         made = self.face_from_fdps(result.points, generator, name=stem)
         if texture:
             from .photo.texture import bake
@@ -311,15 +329,18 @@ class Studio:
         return made, result
 
     def write_photo(self, out: str | Path, source, landmarks=None, face: int | None = None,
-                    backend: str = "mediapipe", formats=FORMATS, size: int = 512) -> tuple[Face, list[Path]]:
+                    backend: str = "mediapipe", formats=FORMATS, size: int = 512, profile=None,
+                    profile_landmarks=None) -> tuple[Face, list[Path]]:
         """:meth:`photo`, then write the face's files, ``fit.json`` and
-        ``landmarks.png`` (the photo with the given and fitted landmarks) into
-        ``out`` as a whole."""
+        ``landmarks.png`` (the photo with the given and fitted landmarks; with
+        a profile photo also ``profile_landmarks.png``) into ``out`` as a
+        whole."""
         from .io.atomic import atomic_dir
         from .photo.pipeline import fit_document, overlay
 
         formats = check_formats(formats)
-        made, result = self.photo(source, landmarks, face, backend)
+        made, result = self.photo(source, landmarks, face, backend, profile=profile,
+                                  profile_landmarks=profile_landmarks)
         out = Path(out)
         if out.exists() and not out.is_dir():
             raise StudioError(f"output folder {out} is a file")
@@ -328,9 +349,11 @@ class Studio:
             files = made.save(stage, formats, size)
             doc = fit_document(result, self.mesh.expression_names)
             write_bytes_atomic(stage / "fit.json", (json.dumps(doc, indent=1) + "\n").encode())
-            with atomic_path(stage / "landmarks.png") as tmp:
-                overlay(result).save(tmp, format="PNG")
-        names = [p.name for p in files] + ["fit.json", "landmarks.png"]
+            pictures = ["landmarks.png"] + (["profile_landmarks.png"] if result.profile is not None else [])
+            for picture in pictures:
+                with atomic_path(stage / picture) as tmp:
+                    overlay(result, profile=picture.startswith("profile")).save(tmp, format="PNG")
+        names = [p.name for p in files] + ["fit.json"] + pictures
         return made, [out / n for n in names]
 
     # --- jobs ---------------------------------------------------------------

@@ -224,6 +224,19 @@ def test_photo_face_from_uploaded_bytes(studio, tmp_path):
     assert colors.std() > 5  # the photo's colours, not one flat skin tone
     with pytest.raises(StudioError, match="not an image"):
         state.photo_face(b"nope", "x.jpg", None, None, 0)
+    # with a profile photo and its landmarks (null: not seen)
+    side = studio.renderer.render(face.vertices, "profile", 480)
+    side_png = io.BytesIO()
+    Image.fromarray(side.color).save(side_png, format="PNG")
+    suv, _ = side.project(face.vertices[studio.mesh.landmarks68])
+    turn = np.linalg.inv(side.camera_pose)[:3, :3]  # model to camera: the side it sees
+    seen = np.sign(turn[2, 0]) * studio.mesh.vertices[studio.mesh.landmarks68, 0] > -2.0
+    doc = {"format": "face-studio-landmarks", "format_version": 1,
+           "points": [[float(x) - 0.5, float(y) - 0.5] if v else None for (x, y), v in zip(suv, seen)]}
+    made2, result2 = state.photo_face(buf.getvalue(), "me.jpg", pts_text(uv - 0.5).encode(), "me.pts", 0,
+                                      side_png.getvalue(), json.dumps(doc).encode(), "side.json")
+    assert result2.profile is not None and made2.generator["profile"]["landmarks"] == "file side.json"
+    assert abs(abs(result2.profile.yaw_pitch_roll_deg[0]) - 90) < 15
 
 
 def test_landmark_editor_payload_and_checks(rng):

@@ -13,10 +13,10 @@ import pytest
 from PIL import Image
 
 from studio.errors import StudioError
-from studio.photo.fit import JAW, LandmarkModel, fit_landmarks
+from studio.photo.fit import JAW, FitView, LandmarkModel, fit_landmarks, fit_views
 from studio.photo.image import read_photo
 from studio.photo.landmark_file import landmarks_document, pts_text, read_landmarks
-from studio.photo.synthetic import similarity_aligned, synthetic_face
+from studio.photo.synthetic import similarity_aligned, synthetic_face, synthetic_front_and_profile
 
 FACE_GROUPS = ("2", "3", "4", "5", "8", "9")
 
@@ -249,3 +249,36 @@ def test_encoding_beats_the_mean_face_on_model_faces(studio, lmodel, rng):
     m = {k: float(np.mean(v)) for k, v in err.items()}
     assert m["encoder"] < 0.85 * m["mean"]
     assert m["fit from encoder"] < 0.7 * m["mean"] and m["fit"] < 0.7 * m["mean"]
+
+
+def test_a_profile_photo_improves_the_depth(studio, lmodel, rng):
+    """Front and profile of one person, fitted with one identity (after
+    Fratarcangeli et al.), recover the face better than the front alone."""
+    fdps = studio.feature_points
+    rows = [i for i, pid in enumerate(fdps.ids) if pid.split(".")[0] in FACE_GROUPS]
+    alone, both, depth_alone, depth_both = [], [], [], []
+    for _ in range(16):
+        front, side = synthetic_front_and_profile(lmodel, rng)
+        assert 25 <= np.isfinite(side.landmarks[:, 0]).sum() <= 50
+        true = fdps.positions(front.neutral)[rows]
+        one = fit_landmarks(lmodel, front.landmarks)
+        two = fit_views(lmodel, [FitView(front.landmarks), FitView(side.landmarks)])
+        assert np.array_equal(two[0].identity, two[1].identity)
+        off = np.degrees(np.arccos(np.clip((np.trace(two[1].rotation @ side.rotation.T) - 1) / 2, -1, 1)))
+        assert off < 20.0  # degrees from the true profile pose (median about 4)
+        for fit, err, depth in ((one, alone, depth_alone), (two[0], both, depth_both)):
+            got = similarity_aligned(fdps.positions(studio.mesh.identity_vertices(fit.identity))[rows], true)
+            err.append(np.linalg.norm(got - true, axis=1).mean())
+            depth.append(np.abs(got[:, 2] - true[:, 2]).mean())
+    assert np.mean(both) < 0.95 * np.mean(alone)
+    assert np.mean(depth_both) < 0.92 * np.mean(depth_alone)
+
+
+def test_fit_views_checks_its_views(lmodel, rng):
+    front, side = synthetic_front_and_profile(lmodel, rng)
+    few = side.landmarks.copy()
+    few[np.flatnonzero(np.isfinite(few[:, 0]))[8:]] = np.nan
+    with pytest.raises(StudioError, match="view 1: landmarks: 8 points seen; a fit needs at least 12"):
+        fit_views(lmodel, [FitView(front.landmarks), FitView(few)])
+    with pytest.raises(StudioError, match="68 .x, y. pairs"):
+        fit_views(lmodel, [FitView(front.landmarks[:60])])

@@ -177,3 +177,67 @@ def test_mirror_map_is_its_own_inverse(studio):
     face = np.arange(*studio.mesh.groups["face"])
     assert (m[m[face]] == face).mean() > 0.9
     assert np.abs(studio.mesh.vertices[m[face], 0] + studio.mesh.vertices[face, 0]).mean() < 1.0
+
+
+@pytest.fixture(scope="module")
+def rendered_profile(studio, rendered, tmp_path_factory):
+    """The same face as ``rendered``, in profile, with the landmarks it shows (JSON, null for the hidden)."""
+    face = rendered[0]
+    r = studio.renderer.render(face.vertices, "profile", 640)
+    folder = tmp_path_factory.mktemp("profile")
+    path = folder / "side.png"
+    Image.fromarray(r.color).save(path)
+    from studio.photo.fit import JAW, contour_matches
+    from studio.photo.landmark_file import landmarks_document
+
+    model = studio.landmark_model
+    points = face.vertices[studio.mesh.landmarks68]
+    uv, _ = r.project(points)
+    band, _ = r.project(face.vertices[model.band])
+    turn = np.linalg.inv(r.camera_pose)[:3, :3]  # model to camera
+    uv[list(JAW)] = band[contour_matches(model, band, uv, turn, model.band_normals(face.vertices[model.band]))]
+    near = np.sign(turn[2, 0]) * studio.mesh.vertices[studio.mesh.landmarks68, 0] > -2.0
+    uv[~near] = np.nan
+    (folder / "side.json").write_text(json.dumps(landmarks_document(uv - 0.5)))
+    return path, folder / "side.json", int(near.sum())
+
+
+def test_photo_with_a_profile(capsys, rendered, rendered_profile, tmp_path, studio):
+    _face, image, pts = rendered
+    side, side_marks, seen = rendered_profile
+    code, out, err = run(capsys, "photo", image, "--landmarks", pts, "--profile", side, "--profile-landmarks",
+                         side_marks, "--out", tmp_path / "p", "--formats", "fdp")
+    assert code == 0, err
+    assert "profile from file side.json landmarks at yaw" in out
+    doc = json.loads((tmp_path / "p" / "fit.json").read_text())
+    prof = doc["profile"]
+    assert prof["image"]["name"] == "side.png" and abs(abs(prof["camera"]["yaw_pitch_roll_deg"][0]) - 90) < 12
+    given = [p for p in prof["landmarks"]["points"] if p is not None]
+    assert len(given) == seen and 30 <= seen <= 50
+    # the profile's seen landmarks are reproduced
+    g = np.array([p if p is not None else [np.nan, np.nan] for p in prof["landmarks"]["points"]], dtype=float)
+    r = np.array(prof["reprojected"], dtype=float)
+    ok = np.isfinite(g[:, 0])
+    inner = ok & (np.arange(68) >= 17)
+    assert np.linalg.norm(g[inner] - r[inner], axis=1).mean() < 0.05 * np.nanmax(np.ptp(g[ok], axis=0))
+    assert (tmp_path / "p" / "profile_landmarks.png").exists()
+
+
+def test_photo_profile_bad_input(capsys, rendered, rendered_profile, tmp_path):
+    _face, image, pts = rendered
+    side, side_marks, _ = rendered_profile
+    few = json.loads(side_marks.read_text())
+    few["points"] = [p if k < 10 else None for k, p in enumerate(few["points"])]
+    (tmp_path / "few.json").write_text(json.dumps(few))
+    blank = tmp_path / "blank.png"
+    Image.new("RGB", (300, 300), (200, 200, 200)).save(blank)
+    cases = [(["--profile", tmp_path / "none.jpg"], "none.jpg"),
+             (["--profile", side, "--profile-landmarks", tmp_path / "few.json"], "at least 12 needed"),
+             (["--profile-landmarks", side_marks], "without a profile photo")]
+    if HAVE_DETECTOR:
+        cases.append((["--profile", blank], "no face found in the profile photo"))
+    for extra, message in cases:
+        out_dir = tmp_path / "bad"
+        code, _, err = run(capsys, "photo", image, "--landmarks", pts, *extra, "--out", out_dir)
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+        assert not out_dir.exists()

@@ -45,11 +45,14 @@ def random_crowd(seed: int, sigma: float, count: int) -> list[Face]:
 
 
 @st.cache_resource(max_entries=8, show_spinner="Finding the face and fitting it…")
-def photo_face(data: bytes, name: str, landmarks: bytes | None, landmarks_name: str | None, face: int):
+def photo_face(data: bytes, name: str, landmarks: bytes | None, landmarks_name: str | None, face: int,
+               profile: bytes | None = None, profile_landmarks: bytes | None = None,
+               profile_landmarks_name: str | None = None):
     """A face from uploaded bytes (cached by their content: a rerun does not refit)."""
     return studio().photo(data, landmarks=landmarks, face=None if landmarks is not None else face,
                           name="".join(c for c in name.split(".")[0] if c.isalnum() or c in "-_") or "photo",
-                          landmarks_name=landmarks_name)
+                          landmarks_name=landmarks_name, profile=profile, profile_landmarks=profile_landmarks,
+                          profile_landmarks_name=profile_landmarks_name)
 
 
 def current_face() -> Face | None:

@@ -30,7 +30,8 @@ import scipy.sparse as sp
 
 from ..constants import (PHOTO_CONTOUR_BELOW_CHIN_MM, PHOTO_CONTOUR_NORMALS_EVERY, PHOTO_CONTOUR_RAY_DEG,
                          PHOTO_CONTOUR_WEIGHT, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS,
-                         PHOTO_IDENTITY_LIMIT, PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE)
+                         PHOTO_IDENTITY_LIMIT, PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE,
+                         PHOTO_MIN_VISIBLE)
 from ..errors import StudioError
 from ..generic.mesh import GenericMesh
 
@@ -189,7 +190,8 @@ def contour_matches(model: "LandmarkModel", band_pixels: np.ndarray, landmarks: 
         For ``JAW`` in order.
     """
     contour = landmarks[list(JAW)]
-    centre = landmarks[27:].mean(axis=0)
+    seen = np.isfinite(landmarks[27:]).all(axis=1)
+    centre = landmarks[27:][seen].mean(axis=0)
     facing = np.flatnonzero(band_normals @ rotation[2] > 0.0)
     if len(facing) < 2:
         facing = np.arange(len(band_pixels))
@@ -234,6 +236,32 @@ def _camera(model_points: np.ndarray, image_points: np.ndarray) -> tuple[float, 
     return float(s), rot, np.array([t[0], -t[1]])
 
 
+def _rigid_camera(model_points: np.ndarray, image_points: np.ndarray, first: tuple[float, np.ndarray, np.ndarray]
+                  ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Scaled orthographic camera by least squares over a true rotation,
+    started from the affine estimate ``first`` and from the head turned
+    ±90° (a profile's points are nearly coplanar, where the affine estimate
+    is unreliable); the best of the starts."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    def residual(q):
+        rot = Rotation.from_rotvec(q[:3]).as_matrix()
+        return (_project(model_points, np.exp(q[3]), rot, q[4:6]) - image_points).ravel()
+
+    s0, r0, t0 = first
+    best = None
+    for start in (r0, Rotation.from_euler("y", 90, degrees=True).as_matrix(),
+                  Rotation.from_euler("y", -90, degrees=True).as_matrix()):
+        t = image_points.mean(axis=0) - _project(model_points, s0, start, np.zeros(2)).mean(axis=0)
+        q0 = np.r_[Rotation.from_matrix(start).as_rotvec(), np.log(max(s0, 1e-6)), t]
+        got = least_squares(residual, q0, method="lm", max_nfev=200)
+        if best is None or got.cost < best.cost:
+            best = got
+    q = best.x
+    return float(np.exp(q[3])), Rotation.from_rotvec(q[:3]).as_matrix(), q[4:6].copy()
+
+
 def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int = PHOTO_FIT_ITERATIONS,
                   sigma_px: float | None = None, focal_px: float | None = None,
                   weights: np.ndarray | None = None, start: np.ndarray | None = None,
@@ -267,62 +295,144 @@ def fit_landmarks(model: LandmarkModel, landmarks: np.ndarray, iterations: int =
     x = np.asarray(landmarks, dtype=np.float64)
     if x.shape != (68, 2) or not np.isfinite(x).all():
         raise StudioError(f"landmarks must be 68 finite (x, y) pairs, not shape {x.shape}")
-    iod = float(np.linalg.norm(x[36] - x[45]))
-    if iod < 2.0:
-        raise StudioError("the landmarks' eye corners coincide: not a face")
-    sigma = PHOTO_LANDMARK_NOISE * iod if sigma_px is None else float(sigma_px)
-    verts = model.landmarks.copy()
-    mean, ids, ex = (a.copy() for a in model.landmark_rows)
+    return fit_views(model, [FitView(x, focal_px, weights, sigma_px)], iterations, start, prior_mean)[0]
+
+
+@dataclass(frozen=True)
+class FitView:
+    """One photo of the face for :func:`fit_views`.
+
+    Attributes
+    ----------
+    landmarks : (68, 2) float
+        Pixels, y down; NaN rows for points not seen (e.g. the far side of a
+        profile).
+    focal_px : float or None
+        Perspective focal length in pixels (None: scaled orthographic).
+    weights : (68,) float or None
+        Relative trust per landmark (default: 1, contour ``PHOTO_CONTOUR_WEIGHT``).
+    sigma_px : float or None
+        Landmark noise in pixels (default ``PHOTO_LANDMARK_NOISE`` of the
+        outer-eye-corner distance, seen or, when a corner is hidden, implied
+        by the camera's scale).
+    """
+
+    landmarks: np.ndarray
+    focal_px: float | None = None
+    weights: np.ndarray | None = None
+    sigma_px: float | None = None
+
+
+def fit_views(model: LandmarkModel, views: list[FitView], iterations: int = PHOTO_FIT_ITERATIONS,
+              start: np.ndarray | None = None, prior_mean: np.ndarray | None = None) -> list[PhotoFit]:
+    """Fit one identity to one or more photos of the same person (e.g. a front
+    and a profile, after Fratarcangeli et al.): a camera and expression
+    weights per photo, the identity shared, so a second view pins the depth
+    a single photo leaves to the prior.
+
+    Parameters
+    ----------
+    views : list of FitView
+        The first is the main photo.
+    start, prior_mean : (M,) float, optional
+        As for :func:`fit_landmarks`.
+
+    Returns
+    -------
+    list of PhotoFit
+        One per view, in order; all with the same identity.
+    """
+    n_id, n_ex, n_v = model.n_id, model.n_ex, len(views)
     band_mean, band_ids, band_ex = model.band_rows
     # flat copies for the band's per-iteration shape (one matrix-vector product each)
     band_ids_flat, band_ex_flat = band_ids.reshape(-1, band_ids.shape[2]), band_ex.reshape(-1, band_ex.shape[2])
-    alpha = np.zeros(model.n_id) if start is None else np.asarray(start, dtype=np.float64)[: model.n_id].copy()
-    centre = np.zeros(model.n_id) if prior_mean is None else np.asarray(prior_mean, dtype=np.float64)[: model.n_id]
-    beta = np.zeros(model.n_ex)
-    n_id, n_ex = model.n_id, model.n_ex
+    model_iod = float(np.linalg.norm(np.diff(model.landmark_rows[0][[36, 45]], axis=0)))
+    state = [_view_state(model, v, k) for k, v in enumerate(views)]
+    alpha = np.zeros(n_id) if start is None else np.asarray(start, dtype=np.float64)[:n_id].copy()
+    centre = np.zeros(n_id) if prior_mean is None else np.asarray(prior_mean, dtype=np.float64)[:n_id]
+    betas = [np.zeros(n_ex) for _ in views]
     # identity within the population's ±PHOTO_IDENTITY_LIMIT SD; expressions 0..1
-    lo = np.r_[np.full(n_id, -PHOTO_IDENTITY_LIMIT), np.zeros(n_ex)]
-    hi = np.r_[np.full(n_id, PHOTO_IDENTITY_LIMIT), np.ones(n_ex)]
-    if weights is None:
+    lo = np.r_[np.full(n_id, -PHOTO_IDENTITY_LIMIT), np.zeros(n_ex * n_v)]
+    hi = np.r_[np.full(n_id, PHOTO_IDENTITY_LIMIT), np.ones(n_ex * n_v)]
+    prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex * n_v, PHOTO_EXPRESSION_PRIOR ** 2)]
+    bound = None  # the active bounds, carried from one iteration to the next
+    for it in range(iterations):
+        rows_a, rows_b = [], []
+        for k, (v, st) in enumerate(zip(views, state)):
+            beta = betas[k]
+            x, vis, c = st["x"], st["vis"], st["c"]
+            mean, ids, ex = st["mean"], st["ids"], st["ex"]
+            shape = mean + ids @ alpha + ex @ beta
+            s, rot, t = _camera(shape[vis], st["t"] + (x[vis] - st["t"]) / c[vis, None])
+            if k:  # a second photo, often a profile: a true rotation, not the affine estimate
+                s, rot, t = _rigid_camera(shape[vis], st["t"] + (x[vis] - st["t"]) / c[vis, None], (s, rot, t))
+            c = st["c"] = _magnification(shape, s, rot, v.focal_px)
+            st["t"] = t
+            # contour: the nearest outline vertex of the band on each landmark's side
+            band = band_mean + (band_ids_flat @ alpha + band_ex_flat @ beta).reshape(-1, 3)
+            proj = _project(band, s, rot, t, _magnification(band, s, rot, v.focal_px))
+            if it % PHOTO_CONTOUR_NORMALS_EVERY == 0:  # they turn little between iterations
+                st["normals"] = model.band_normals(band)
+            for n, j in zip(JAW, contour_matches(model, proj, st["x0"], rot, st["normals"])):
+                st["verts"][n] = model.band[j]
+                mean[n], ids[n], ex[n] = band_mean[j], band_ids[j], band_ex[j]
+            sigma = v.sigma_px if v.sigma_px is not None else PHOTO_LANDMARK_NOISE * (
+                st["iod"] if st["iod"] is not None else s * model_iod)
+            # linear rows for identity and this view's expression, with this camera
+            p2 = s * np.vstack([rot[0], -rot[1]])  # (2, 3): model -> pixel offsets
+            a_id = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ids)).reshape(-1, n_id)
+            a_ex = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ex)).reshape(-1, n_ex)
+            wrow = st["wrow"] / sigma
+            a = np.zeros((len(a_id), n_id + n_ex * n_v))
+            a[:, :n_id] = a_id
+            a[:, n_id + k * n_ex: n_id + (k + 1) * n_ex] = a_ex
+            rows_a.append(a * wrow[:, None])
+            rows_b.append((x - t - c[:, None] * (mean @ p2.T)).reshape(-1) * wrow)
+        a, b = (np.concatenate(r) for r in (rows_a, rows_b)) if n_v > 1 else (rows_a[0], rows_b[0])
+        rhs = a.T @ b
+        rhs[:n_id] += prior[:n_id] * centre
+        sol, bound = _bounded_ridge(a.T @ a + np.diag(prior), rhs, lo, hi, bound)
+        alpha = sol[:n_id]
+        betas = [sol[n_id + k * n_ex: n_id + (k + 1) * n_ex] for k in range(n_v)]
+    identity = np.zeros(model.mesh.n_modes)
+    identity[:n_id] = alpha
+    fits = []
+    for v, st, beta in zip(views, state, betas):
+        shape = st["mean"] + st["ids"] @ alpha + st["ex"] @ beta
+        vis, c = st["vis"], st["c"]
+        s, rot, t = _camera(shape[vis], st["t"] + (st["x"][vis] - st["t"]) / c[vis, None])
+        if fits:
+            s, rot, t = _rigid_camera(shape[vis], st["t"] + (st["x"][vis] - st["t"]) / c[vis, None], (s, rot, t))
+        c = _magnification(shape, s, rot, v.focal_px)
+        fits.append(PhotoFit(s, rot, t, identity.copy(), beta, st["x0"], _project(shape, s, rot, t, c), st["verts"],
+                             iterations, None if v.focal_px is None else float(v.focal_px)))
+    return fits
+
+
+def _view_state(model: LandmarkModel, view: FitView, k: int) -> dict:
+    """Per-view arrays of :func:`fit_views`, checked."""
+    name = "landmarks" if k == 0 else f"view {k}: landmarks"
+    x0 = np.asarray(view.landmarks, dtype=np.float64)
+    if x0.shape != (68, 2) or np.isinf(x0).any():
+        raise StudioError(f"{name} must be 68 (x, y) pairs (NaN for points not seen), not shape {x0.shape}")
+    vis = np.isfinite(x0).all(axis=1)
+    if vis.sum() < PHOTO_MIN_VISIBLE:
+        raise StudioError(f"{name}: {int(vis.sum())} points seen; a fit needs at least {PHOTO_MIN_VISIBLE}")
+    iod = float(np.linalg.norm(x0[36] - x0[45])) if vis[36] and vis[45] else None
+    if iod is not None and iod < 2.0:
+        raise StudioError(f"{name}: the eye corners coincide: not a face")
+    if view.weights is None:
         w = np.ones(68)
         w[list(JAW)] = PHOTO_CONTOUR_WEIGHT
     else:
-        w = np.asarray(weights, dtype=np.float64)
+        w = np.asarray(view.weights, dtype=np.float64)
     if w.shape != (68,) or not np.isfinite(w).all() or (w < 0).any():
         raise StudioError("weights must be 68 finite non-negative numbers")
-    wrow = np.repeat(w, 2)
-    bound = None  # the active bounds, carried from one iteration to the next
-    c = np.ones(68)  # perspective magnification per landmark (1: scaled orthographic)
-    t = x.mean(axis=0)
-    for it in range(iterations):
-        shape = mean + ids @ alpha + ex @ beta
-        s, rot, t = _camera(shape, t + (x - t) / c[:, None])
-        c = _magnification(shape, s, rot, focal_px)
-        # contour: the nearest outline vertex of the band on each landmark's side
-        band = band_mean + (band_ids_flat @ alpha + band_ex_flat @ beta).reshape(-1, 3)
-        proj = _project(band, s, rot, t, _magnification(band, s, rot, focal_px))
-        if it % PHOTO_CONTOUR_NORMALS_EVERY == 0:  # they turn little between iterations
-            normals = model.band_normals(band)
-        for k, j in zip(JAW, contour_matches(model, proj, x, rot, normals)):
-            verts[k] = model.band[j]
-            mean[k], ids[k], ex[k] = band_mean[j], band_ids[j], band_ex[j]
-        # linear solve for identity and expression with this camera
-        p2 = s * np.vstack([rot[0], -rot[1]])  # (2, 3): model -> pixel offsets
-        a_id = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ids)).reshape(-1, n_id)
-        a_ex = (c[:, None, None] * np.einsum("ij,njk->nik", p2, ex)).reshape(-1, n_ex)
-        b = (x - t - c[:, None] * (mean @ p2.T)).reshape(-1) * wrow / sigma
-        a = np.c_[a_id, a_ex] * wrow[:, None] / sigma
-        prior = np.r_[np.full(n_id, PHOTO_IDENTITY_PRIOR ** 2), np.full(n_ex, PHOTO_EXPRESSION_PRIOR ** 2)]
-        sol, bound = _bounded_ridge(a.T @ a + np.diag(prior), a.T @ b + np.r_[prior[:n_id] * centre, np.zeros(n_ex)],
-                                    lo, hi, bound)
-        alpha, beta = sol[:n_id], sol[n_id:]
-    shape = mean + ids @ alpha + ex @ beta
-    s, rot, t = _camera(shape, t + (x - t) / c[:, None])
-    c = _magnification(shape, s, rot, focal_px)
-    identity = np.zeros(model.mesh.n_modes)
-    identity[:n_id] = alpha
-    return PhotoFit(s, rot, t, identity, beta, x, _project(shape, s, rot, t, c), verts, iterations,
-                    None if focal_px is None else float(focal_px))
+    w = np.where(vis, w, 0.0)
+    x = np.where(vis[:, None], x0, 0.0)  # unseen points: weight 0, any finite value
+    mean, ids, ex = (a.copy() for a in model.landmark_rows)
+    return {"x0": x0, "x": x, "vis": vis, "iod": iod, "wrow": np.repeat(w, 2), "c": np.ones(68),
+            "t": x[vis].mean(axis=0), "mean": mean, "ids": ids, "ex": ex, "verts": model.landmarks.copy()}
 
 
 def _magnification(points: np.ndarray, s: float, rot: np.ndarray, focal_px: float | None) -> np.ndarray:

@@ -11,7 +11,9 @@ JSON (``format = "face-studio-landmarks"``, ``format_version = 1``)::
      "convention": "pixels, x right, y down, top-left pixel centre at (0, 0)",
      "points": [[x, y], ... 68 pairs in iBUG order]}
 
-Menpo's LJSON (version 2 or 3, points stored as (y, x)) is read too.
+Menpo's LJSON (version 2 or 3, points stored as (y, x)) is read too. In
+either JSON, a point may be ``null`` (not seen): allowed only where a photo
+shows part of the face, as a profile does (``allow_missing``).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import PHOTO_MIN_VISIBLE
 from ..errors import DataFileError, StudioError
 from ..io.datafile import read_text, text_from_bytes
 
@@ -33,7 +36,7 @@ MAX_BYTES = 1 << 20
 
 
 def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | None = None,
-                   name: str | None = None) -> np.ndarray:
+                   name: str | None = None, allow_missing: bool = False) -> np.ndarray:
     """Read 68 landmarks.
 
     Parameters
@@ -42,6 +45,8 @@ def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | Non
         A ``.pts`` or ``.json`` file (by its name; bytes need ``name``).
     image_size : (width, height), optional
         When given, every point must lie within the image.
+    allow_missing : bool
+        Accept points given as ``null`` (JSON), returned as NaN rows.
 
     Returns
     -------
@@ -63,33 +68,42 @@ def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | Non
         points = _parse_json(text, name)
     else:
         raise DataFileError(f"{name}: landmarks must be a .pts or .json file")
-    return check_landmarks(points, image_size, name)
+    return check_landmarks(points, image_size, name, allow_missing)
 
 
-def check_landmarks(points, image_size: tuple[int, int] | None = None, name: str = "landmarks") -> np.ndarray:
-    """Validate a (68, 2) landmark array (count, finite, inside the image)."""
+def check_landmarks(points, image_size: tuple[int, int] | None = None, name: str = "landmarks",
+                    allow_missing: bool = False) -> np.ndarray:
+    """Validate a (68, 2) landmark array (count, finite, inside the image);
+    with ``allow_missing``, NaN rows are points not seen (at least
+    ``PHOTO_MIN_VISIBLE`` must be seen)."""
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise StudioError(f"{name}: landmarks must be (x, y) pairs")
     if len(p) != N_POINTS:
         raise StudioError(f"{name}: {len(p)} landmarks; the 68-point scheme needs exactly {N_POINTS}")
-    if not np.isfinite(p).all():
+    seen = np.isfinite(p).all(axis=1)
+    if np.isinf(p).any() or (not allow_missing and not seen.all()):
         raise StudioError(f"{name}: a landmark has a NaN or infinite coordinate")
+    if np.isnan(p[seen]).any() or (np.isnan(p).any(axis=1) != np.isnan(p).all(axis=1)).any():
+        raise StudioError(f"{name}: a landmark has one coordinate missing")
+    if seen.sum() < PHOTO_MIN_VISIBLE:
+        raise StudioError(f"{name}: only {int(seen.sum())} landmarks seen; at least {PHOTO_MIN_VISIBLE} needed")
     if image_size is not None:
         w, h = image_size
-        outside = np.flatnonzero((p[:, 0] < -0.5) | (p[:, 0] > w - 0.5) | (p[:, 1] < -0.5) | (p[:, 1] > h - 0.5))
+        q = np.where(seen[:, None], p, 0.0)
+        outside = np.flatnonzero(seen & ((q[:, 0] < -0.5) | (q[:, 0] > w - 0.5) | (q[:, 1] < -0.5) | (q[:, 1] > h - 0.5)))
         if len(outside):
             raise StudioError(f"{name}: landmark(s) {', '.join(map(str, outside[:6]))} lie outside the "
                               f"{w}x{h} image")
-    if np.linalg.norm(p[36] - p[45]) < 2.0:
+    if seen[36] and seen[45] and np.linalg.norm(p[36] - p[45]) < 2.0:
         raise StudioError(f"{name}: the outer eye corners (36, 45) coincide: not a face")
     return p
 
 
 def landmarks_document(points: np.ndarray) -> dict:
-    p = check_landmarks(points)
+    p = check_landmarks(points, allow_missing=True)
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "convention": CONVENTION,
-            "points": [[round(float(x), 3), round(float(y), 3)] for x, y in p]}
+            "points": [None if not np.isfinite(x) else [round(float(x), 3), round(float(y), 3)] for x, y in p]}
 
 
 def pts_text(points: np.ndarray) -> str:
@@ -142,8 +156,9 @@ def _parse_json(text: str, name: str) -> np.ndarray:
     else:
         raise DataFileError(f"{name}: 'format' must be {FORMAT!r}")
     if not isinstance(pts, list) or not all(
-            isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                                                       and math.isfinite(c) for c in p) for p in pts):
-        raise DataFileError(f"{name}: 'points' must be a list of [x, y] numbers")
-    arr = np.array(pts, dtype=np.float64).reshape(-1, 2)
+            p is None or (isinstance(p, list) and len(p) == 2 and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in p))
+            for p in pts):
+        raise DataFileError(f"{name}: 'points' must be a list of [x, y] numbers (or null: not seen)")
+    arr = np.array([[math.nan, math.nan] if p is None else p for p in pts], dtype=np.float64).reshape(-1, 2)
     return arr[:, ::-1] if swap else arr

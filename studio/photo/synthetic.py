@@ -32,15 +32,46 @@ def rotation_yaw_pitch(yaw_deg: float, pitch_deg: float) -> np.ndarray:
 def synthetic_face(model: LandmarkModel, rng: np.random.Generator, yaw_max: float = 30.0, pitch_max: float = 15.0,
                    noise_px: float = 1.0, scale: float = 3.0, expressions: int = 3) -> SyntheticFace:
     """One synthetic face (identity weights N(0, 1) truncated at ±3 over all modes)."""
+    identity, expression, neutral, posed = _random_person(model, rng, expressions)
+    rot = rotation_yaw_pitch(rng.uniform(-yaw_max, yaw_max), rng.uniform(-pitch_max, pitch_max))
+    x = seen_landmarks(model, posed, rot, scale, rng, noise_px)
+    return SyntheticFace(x, identity, expression, rot, neutral)
+
+
+def synthetic_front_and_profile(model: LandmarkModel, rng: np.random.Generator, noise_px: float = 1.0,
+                                scale: float = 3.0, expressions: int = 3) -> tuple[SyntheticFace, SyntheticFace]:
+    """One synthetic person seen twice: near the front (yaw and pitch within
+    ±15° and ±10°) and in profile (yaw 75-90° to a random side), each with its
+    own expression; the profile's far-side landmarks are NaN (not seen)."""
+    identity, expression, neutral, posed = _random_person(model, rng, expressions)
+    rot = rotation_yaw_pitch(rng.uniform(-15, 15), rng.uniform(-10, 10))
+    front = SyntheticFace(seen_landmarks(model, posed, rot, scale, rng, noise_px), identity, expression, rot, neutral)
+    _, expression2, _, posed2 = _random_person(model, rng, expressions, identity)
+    rot2 = rotation_yaw_pitch(rng.choice([-1, 1]) * rng.uniform(75, 90), rng.uniform(-10, 10))
+    side = SyntheticFace(seen_landmarks(model, posed2, rot2, scale, rng, noise_px, profile=True), identity,
+                         expression2, rot2, neutral)
+    return front, side
+
+
+def _random_person(model: LandmarkModel, rng: np.random.Generator, expressions: int,
+                   identity: np.ndarray | None = None):
     mesh = model.mesh
-    identity = np.clip(rng.standard_normal(mesh.n_modes), -3.0, 3.0)
+    if identity is None:
+        identity = np.clip(rng.standard_normal(mesh.n_modes), -3.0, 3.0)
     deltas = model.expression_deltas
     expression = np.zeros(len(deltas))
     picked = rng.choice(len(deltas), size=expressions, replace=False)
     expression[picked] = rng.uniform(0.0, 0.6, size=expressions)
     neutral = mesh.identity_vertices(identity)
-    posed = neutral + np.tensordot(expression, deltas, axes=1)
-    rot = rotation_yaw_pitch(rng.uniform(-yaw_max, yaw_max), rng.uniform(-pitch_max, pitch_max))
+    return identity, expression, neutral, neutral + np.tensordot(expression, deltas, axes=1)
+
+
+def seen_landmarks(model: LandmarkModel, posed: np.ndarray, rot: np.ndarray, scale: float,
+                   rng: np.random.Generator, noise_px: float, profile: bool = False) -> np.ndarray:
+    """(68, 2) pixels of a posed head (V, 3) turned by ``rot``, contour
+    landmarks on the outline, plus noise; for a profile, landmarks on the far
+    side of the midline (more than 2 mm) are NaN."""
+    mesh = model.mesh
     centre = np.array([500.0, 500.0])
 
     def project(points):
@@ -52,7 +83,10 @@ def synthetic_face(model: LandmarkModel, rng: np.random.Generator, yaw_max: floa
     for k, j in zip(JAW, contour_matches(model, band, x, rot, model.band_normals(posed[model.band]))):
         x[k] = band[j]
     x = x + rng.normal(0.0, noise_px, size=x.shape)
-    return SyntheticFace(x, identity, expression, rot, neutral)
+    if profile:  # the camera sees the side whose x has the sign of its direction in the model
+        near = np.sign(rot[2, 0]) * mesh.vertices[mesh.landmarks68, 0] > -2.0
+        x[~near] = np.nan
+    return x
 
 
 def similarity_aligned(points: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -201,21 +201,30 @@ def bake(mesh: GenericMesh, posed: np.ndarray, fit: PhotoFit, pixels: np.ndarray
     zbuf = np.where(np.isfinite(zbuf), zbuf, maximum_filter(zbuf, size=3))
     region = _face_region(fit.landmarks, h, w)
 
+    # per vertex once, then interpolated per texel: its image position, depth and
+    # facing (exact for the scaled-orthographic camera, whose projection is linear;
+    # within a fraction of a pixel for a perspective one over a texel)
+    v_uv = fit.project(posed)
+    v_z = posed @ towards
+    v_facing = normals @ towards
+    pixels_f = pixels.astype(np.float32)
+
     def look(corners: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Colour and visibility weight of surface points given by corners x bary."""
-        p = np.einsum("nk,nkd->nd", bary, posed[corners])
-        n = np.einsum("nk,nkd->nd", bary, normals[corners])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-        uv = fit.project(p)
-        z = p @ towards
+        uv = np.einsum("nk,nkd->nd", bary, v_uv[corners])
+        z = (bary * v_z[corners]).sum(axis=1)
+        facing = (bary * v_facing[corners]).sum(axis=1)
         ci = np.clip((uv[:, 1] / cell).astype(int), 0, gh - 1)
         cj = np.clip((uv[:, 0] / cell).astype(int), 0, gw - 1)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
         unhidden = z >= zbuf[ci, cj] - PHOTO_TEXTURE_DEPTH_TOLERANCE_MM
-        inregion = map_coordinates(region, [uv[:, 1], uv[:, 0]], order=1, mode="constant", cval=0.0)
-        weight = _smooth(n @ towards, PHOTO_TEXTURE_FACING_MIN, PHOTO_TEXTURE_FACING_FULL) * inside * unhidden * inregion
-        colour = np.stack([map_coordinates(pixels[..., c].astype(np.float64), [uv[:, 1], uv[:, 0]], order=1,
-                                           mode="nearest") for c in range(3)], axis=1)
+        weight = _smooth(facing, PHOTO_TEXTURE_FACING_MIN, PHOTO_TEXTURE_FACING_FULL) * inside * unhidden
+        some = np.flatnonzero(weight > 0)  # only these need the photo
+        at = [uv[some, 1], uv[some, 0]]
+        weight[some] *= map_coordinates(region, at, order=1, mode="constant", cval=0.0)
+        colour = np.zeros((len(uv), 3))
+        colour[some] = np.stack([map_coordinates(pixels_f[..., c], at, order=1, mode="nearest")
+                                 for c in range(3)], axis=1)
         return colour, weight
 
     direct, w_direct = look(r.corners, r.bary)

@@ -6,11 +6,13 @@ any landmark tool)."""
 from __future__ import annotations
 
 import hashlib
+import io
 
 import streamlit as st
 
 from ...errors import StudioError
 from ...photo.landmark_file import pts_text
+from ...photo.pipeline import overlay
 from .. import state
 from ..landmark_editor import edited_landmarks, landmark_editor
 from ..widgets import face_preview
@@ -31,17 +33,27 @@ def page() -> None:
     if upload is None:
         st.info("Upload a photo of a face (a portrait works best; the largest, most frontal face is used).")
         return
+    with st.expander("Second photo: a profile or three-quarter view of the same person (optional)"):
+        st.caption("Fitted with the same identity, it pins the face's depth (nose, chin, brow), which one photo "
+                   "leaves to the population's statistics. Its landmarks are detected, or upload them: a JSON "
+                   "file may give the points the profile does not show as null.")
+        c, d = st.columns([3, 2])
+        side = c.file_uploader("Profile photo", type=PHOTO_TYPES, key="ph_profile")
+        side_marks = d.file_uploader("Profile landmarks (optional)", type=["pts", "json", "ljson"],
+                                     key="ph_profile_marks")
     data = upload.getvalue()
     which = int(st.session_state.get("ph_face", 0))
+    extra = (None if side is None else side.getvalue(), None if side_marks is None else side_marks.getvalue(),
+             None if side_marks is None else side_marks.name)
     here = (hashlib.sha1(data).hexdigest(), which, None if marks is None else hashlib.sha1(marks.getvalue()).hexdigest())
     edits = st.session_state.get(EDITS)
     if edits is not None and edits[0] != here:
         edits = st.session_state[EDITS] = None  # another photo, face or file: the drags were for the old one
     if edits is not None:
-        face, result = state.photo_face(data, upload.name, edits[1], EDITED_NAME, 0)
+        face, result = state.photo_face(data, upload.name, edits[1], EDITED_NAME, 0, *extra)
     else:
         face, result = state.photo_face(data, upload.name, None if marks is None else marks.getvalue(),
-                                        None if marks is None else marks.name, which)
+                                        None if marks is None else marks.name, which, *extra)
     state.set_current(face)
     found = len(result.faces_found)
     if found > 1 and edits is None:
@@ -52,6 +64,12 @@ def page() -> None:
     source = "dragged in the app" if edits is not None else g["landmarks"]
     st.markdown(f"Landmarks: **{source}** · fitted landmarks off by **{g['nme']:.3f}** of the eye "
                 f"distance · head turned {yaw:.0f}°, tilted {pitch:.0f}°, rolled {roll:.0f}°")
+    if result.profile is not None:
+        with st.expander(f"Profile: {g['profile']['landmarks']} landmarks, head turned "
+                         f"{g['profile']['yaw_pitch_roll_deg'][0]:.0f}°", expanded=False):
+            picture = io.BytesIO()
+            overlay(result, 900, profile=True).save(picture, format="PNG")
+            st.image(picture.getvalue(), caption="profile: green as found or given, red as fitted", width=420)
     left, right = st.columns([2, 3], gap="large")
     with left:
         value = landmark_editor(result.photo.pixels, result.fit.landmarks, result.fit.reprojected, key="ph_editor")
