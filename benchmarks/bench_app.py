@@ -51,16 +51,13 @@ def screenshots(context, url: str, out: Path) -> list[Path]:
     page.wait_for_timeout(1500)
     paths.append(out / "app_identikit.png")
     page.screenshot(path=str(paths[-1]))
-    # the Photo page, with a studio face rendered as the "photo" (no third-party photo in the gallery)
-    from PIL import Image
+    # the Photo page, with scikit-image's public-domain NASA portrait (as gallery/photo_smile.png)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    from photo_gallery import astronaut
 
-    from studio.studio import Studio
-
-    s = Studio()
-    face = s.random_faces(1, seed=21, sigma=2.0)[0]
-    photo = out / ".portrait.jpg"
-    Image.fromarray(s.renderer.render(face.vertices, "three_quarter", 700).color).save(photo, quality=92)
+    photo = astronaut()
     ph = context.new_page()
+    ph.set_viewport_size({"width": 1300, "height": 1250})
     ph.goto(f"{url}/photo")
     ph.get_by_text("Upload a photo").wait_for(timeout=120_000)
     ph.locator('input[type="file"]').first.set_input_files(str(photo))
@@ -68,7 +65,6 @@ def screenshots(context, url: str, out: Path) -> list[Path]:
     ph.wait_for_timeout(3000)
     paths.append(out / "app_photo.png")
     ph.screenshot(path=str(paths[-1]))
-    photo.unlink()
     page.locator('[data-testid="stSidebarNavLink"]', has_text="Export").click()
     page.get_by_role("heading", name="Export").wait_for(timeout=60_000)
     page.get_by_role("button", name="GLB").wait_for(timeout=60_000)

@@ -92,8 +92,8 @@ def _write(path, data):
     return path
 
 
-@pytest.mark.parametrize("case", ["not_image", "landmarks_67", "landmarks_outside", "face_index_with_file",
-                                  "missing"])
+@pytest.mark.parametrize("case", ["not_image", "truncated", "bomb", "landmarks_67", "landmarks_outside",
+                                  "face_index_with_file", "missing"])
 def test_photo_bad_input(capsys, rendered, tmp_path, case):
     _, image, pts = rendered
     args = ["photo", image, "--out", tmp_path / "x"]
@@ -101,6 +101,15 @@ def test_photo_bad_input(capsys, rendered, tmp_path, case):
     if case == "not_image":
         args[1] = _write(tmp_path / "a.jpg", b"not a photo at all")
         message = "not an image"
+    elif case == "truncated":
+        data = image.read_bytes()
+        args[1] = _write(tmp_path / "cut.jpg", data[: len(data) // 2])
+        message = "broken or truncated"
+    elif case == "bomb":
+        from test_photo import _bomb_png
+
+        args[1] = _write(tmp_path / "bomb.png", _bomb_png(12_000, 9_000))
+        message = "108 megapixels; photos may have at most 50"
     elif case == "landmarks_67":
         bad = "\n".join(lines[:3] + lines[4:]).replace("n_points: 68", "n_points: 67")
         args += ["--landmarks", _write(tmp_path / "l.pts", bad.encode())]
@@ -241,3 +250,47 @@ def test_photo_profile_bad_input(capsys, rendered, rendered_profile, tmp_path):
         code, _, err = run(capsys, "photo", image, "--landmarks", pts, *extra, "--out", out_dir)
         assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
         assert not out_dir.exists()
+
+
+def _variant(color: np.ndarray, kind: str, folder) -> tuple:
+    """The rendered photo saved as a grey, CMYK, RGBA or EXIF-rotated file."""
+    img = Image.fromarray(color)
+    if kind == "grey":
+        path = folder / "grey.png"
+        img.convert("L").save(path)
+    elif kind == "cmyk":
+        path = folder / "cmyk.jpg"
+        img.convert("CMYK").save(path, quality=95)
+    elif kind == "rgba":  # the background made transparent
+        rgba = img.convert("RGBA")
+        a = np.asarray(rgba).copy()
+        a[..., 3] = np.where((np.abs(color.astype(int) - color[0, 0].astype(int)).sum(axis=2) < 6), 0, 255)
+        path = folder / "rgba.png"
+        Image.fromarray(a, "RGBA").save(path)
+    else:  # stored turned a quarter, with the EXIF tag that turns it back (as phones write)
+        exif = Image.Exif()
+        exif[0x0112] = 6  # "rotate 90° clockwise to display"
+        path = folder / "exif.jpg"
+        img.transpose(Image.Transpose.ROTATE_90).save(path, quality=95, exif=exif.tobytes())
+    return path
+
+
+@needs_detector
+@pytest.mark.parametrize("kind", ["grey", "cmyk", "rgba", "exif"])
+def test_photo_reads_grey_cmyk_rgba_and_exif_rotated(capsys, studio, tmp_path, kind):
+    face = studio.random_faces(1, seed=99, sigma=2.0)[0]
+    r = studio.renderer.render(face.vertices, "front", 640)
+    color = np.ascontiguousarray(r.color[60:580])  # 640 wide, 520 high: a turn would show
+    path = _variant(color, kind, tmp_path)
+    code, out, err = run(capsys, "photo", path, "--out", tmp_path / "o", "--formats", "fdp")
+    assert code == 0, err
+    doc = json.loads((tmp_path / "o" / "fit.json").read_text())
+    # upright (EXIF applied), the size as displayed, and a good fit of the detected landmarks
+    assert (doc["image"]["width"], doc["image"]["height"]) == (640, 520)
+    yaw, pitch, roll = doc["camera"]["yaw_pitch_roll_deg"]
+    assert abs(roll) < 8 and abs(yaw) < 10, doc["camera"]
+    assert doc["nme"]["points_17_67_and_8"] < 0.05
+    truth, _ = r.project(face.vertices[studio.mesh.landmarks68])
+    found = np.array(doc["landmarks"]["points"])
+    eyes = truth[36:48] - [0.5, 60.5]
+    assert np.linalg.norm(found[36:48] - eyes, axis=1).mean() < 8  # eyes within 8 px

@@ -8,7 +8,7 @@
 //   landmarks      : [[x, y] * 68] points to edit (y down, centre of the top-left pixel at 0, 0)
 //   fitted         : [[x, y] * 68] or null, the fitted model's landmarks (shown, not editable)
 //   height (frame) : frame height in CSS pixels
-// Sends back, on "Fit these landmarks": {landmarks: [[x, y] * 68], nonce: n}.
+// Shows the face zoomed first ("Whole photo" toggles). Sends back, on "Fit these landmarks": {landmarks: [[x, y] * 68], nonce: n}.
 "use strict";
 
 (function () {
@@ -16,6 +16,7 @@
   const svg = document.getElementById("stage");
   const fitButton = document.getElementById("fit");
   const resetButton = document.getElementById("reset");
+  const zoomButton = document.getElementById("zoom");
   const status = document.getElementById("status");
   const state = { points: [], original: [], width: 1, height: 1, key: null, nonce: 0 };
   // What the end-to-end tests read.
@@ -65,7 +66,18 @@
     state.points.length = 0;
     args.landmarks.forEach((p) => state.points.push([p[0], p[1]]));
     while (svg.firstChild) svg.removeChild(svg.firstChild);
-    svg.setAttribute("viewBox", `-0.5 -0.5 ${state.width} ${state.height}`);
+    // first the face, zoomed (its landmarks' box, 1.8 times, square where the photo allows)
+    const lx = args.landmarks.map((p) => p[0]), ly = args.landmarks.map((p) => p[1]);
+    const side = Math.min(1.8 * Math.max(Math.max(...lx) - Math.min(...lx), Math.max(...ly) - Math.min(...ly)),
+                          state.width, state.height);
+    const cx = (Math.max(...lx) + Math.min(...lx)) / 2, cy = (Math.max(...ly) + Math.min(...ly)) / 2;
+    const x0 = Math.max(-0.5, Math.min(cx - side / 2, state.width - 0.5 - side));
+    const y0 = Math.max(-0.5, Math.min(cy - side / 2, state.height - 0.5 - side));
+    state.faceBox = `${x0} ${y0} ${side} ${side}`;
+    state.wholeBox = `-0.5 -0.5 ${state.width} ${state.height}`;
+    state.zoomed = true;
+    svg.setAttribute("viewBox", state.faceBox);
+    zoomButton.textContent = "Whole photo";
     svg.style.maxHeight = frameHeight + "px";
     svg.appendChild(element("image", { href: args.image, x: -0.5, y: -0.5, width: state.width, height: state.height }));
     // point size: a 90th of the landmarks' spread
@@ -127,6 +139,12 @@
     status.textContent = "fitting…";
     send("streamlit:setComponentValue", { value: { landmarks: state.points, nonce: Date.now() * 1000 + state.nonce },
                                           dataType: "json" });
+  });
+  zoomButton.addEventListener("click", () => {
+    state.zoomed = !state.zoomed;
+    svg.setAttribute("viewBox", state.zoomed ? state.faceBox : state.wholeBox);
+    zoomButton.textContent = state.zoomed ? "Whole photo" : "Zoom to the face";
+    fitHeight();
   });
   resetButton.addEventListener("click", () => {
     state.original.forEach((p, i) => { state.points[i] = [p[0], p[1]]; place(state.circles[i], i); });
