@@ -282,3 +282,28 @@ def test_fit_views_checks_its_views(lmodel, rng):
         fit_views(lmodel, [FitView(front.landmarks), FitView(few)])
     with pytest.raises(StudioError, match="68 .x, y. pairs"):
         fit_views(lmodel, [FitView(front.landmarks[:60])])
+
+
+def test_dlib_detector_is_opt_in_and_says_so(monkeypatch):
+    import sys
+
+    from studio.photo import detect
+
+    assert "dlib" in detect.backends() and detect.backends()[0] == "mediapipe"
+    monkeypatch.setitem(sys.modules, "dlib", None)  # as if not installed
+    monkeypatch.setattr(detect, "_instances", {})
+    with pytest.raises(StudioError, match="non-commercial use only"):
+        detect.detect_faces(np.zeros((64, 64, 3), np.uint8), "dlib")
+
+
+def test_dlib_detector_finds_a_rendered_face(studio):
+    pytest.importorskip("dlib", reason="the opt-in dlib extra is not installed")
+    face = studio.random_faces(1, seed=5, sigma=1.5)[0]
+    r = studio.renderer.render(face.vertices, "front", 512)
+    from studio.photo.detect import detect_faces
+
+    found = detect_faces(r.color, "dlib")
+    assert len(found) == 1 and found[0].backend == "dlib"
+    truth, _ = r.project(face.vertices[studio.mesh.landmarks68])
+    iod = np.linalg.norm(truth[36] - truth[45])
+    assert np.linalg.norm(found[0].landmarks[36:48] - (truth[36:48] - 0.5), axis=1).mean() < 0.08 * iod
