@@ -18,6 +18,7 @@ import numpy as np
 from PIL import Image
 
 from ...errors import StudioError
+from ..components import component
 
 FRONTEND = Path(__file__).parent / "frontend"
 #: The photo is sent to the browser at most this many pixels on its long side.
@@ -85,16 +86,5 @@ def edited_landmarks(value, size: tuple[int, int]) -> tuple[np.ndarray, int] | N
 def landmark_editor(pixels: np.ndarray, landmarks: np.ndarray, fitted: np.ndarray | None, key: str,
                     height: int = 560):
     """Show the editor (call from a Streamlit page); returns what :func:`edited_landmarks` reads."""
-    return _component()(key=key, default=None, height=height, **editor_payload(pixels, landmarks, fitted))
-
-
-def _component():
-    # Declared lazily: importing the studio must not need Streamlit's runtime.
-    global _declared
-    try:
-        return _declared
-    except NameError:
-        import streamlit.components.v1 as components
-
-        _declared = components.declare_component("landmark_editor", path=str(FRONTEND))
-        return _declared
+    payload = editor_payload(pixels, landmarks, fitted)
+    return component("landmark_editor", FRONTEND)(key=key, default=None, height=height, **payload)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import StudioError
+from ..components import component
 
 FRONTEND = Path(__file__).parent / "frontend"
 _revisions = itertools.count()
@@ -60,16 +61,4 @@ def mesh_payload(face, vertices: np.ndarray | None = None) -> dict:
 
 def face_viewer(face, key: str, height: int = 440, vertices: np.ndarray | None = None) -> None:
     """Show a face in the interactive 3D view (call from a Streamlit page)."""
-    _component()(key=key, default=None, height=height, **mesh_payload(face, vertices))
-
-
-def _component():
-    # Declared lazily: importing the studio must not need Streamlit's runtime.
-    global _declared
-    try:
-        return _declared
-    except NameError:
-        import streamlit.components.v1 as components
-
-        _declared = components.declare_component("face_viewer", path=str(FRONTEND))
-        return _declared
+    component("face_viewer", FRONTEND)(key=key, default=None, height=height, **mesh_payload(face, vertices))
