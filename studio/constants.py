@@ -169,3 +169,10 @@ PHOTO_TEXTURE_FACING_MIN = 0.25
 PHOTO_TEXTURE_FACING_FULL = 0.6
 #: A point is hidden when the depth buffer has something this much nearer (mm).
 PHOTO_TEXTURE_DEPTH_TOLERANCE_MM = 5.0
+#: The forehead (from this many nose lengths above the brows' top) takes the
+#: photo only where it looks like the cheeks' skin: within this luminance
+#: ratio and this hue difference (sum over r, g, b of the chromaticity
+#: differences); twice as far, not at all (a fringe of hair, a hat).
+PHOTO_TEXTURE_FOREHEAD_START = 0.05
+PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO = 1.5
+PHOTO_TEXTURE_SKIN_HUE = 0.15

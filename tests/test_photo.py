@@ -307,3 +307,26 @@ def test_dlib_detector_finds_a_rendered_face(studio):
     truth, _ = r.project(face.vertices[studio.mesh.landmarks68])
     iod = np.linalg.norm(truth[36] - truth[45])
     assert np.linalg.norm(found[0].landmarks[36:48] - (truth[36:48] - 0.5), axis=1).mean() < 0.08 * iod
+
+
+def test_hair_over_the_forehead_is_not_baked(studio):
+    from studio.photo.texture import _face_region, _forehead_skin
+
+    face = studio.random_faces(1, seed=8, sigma=1.5)[0]
+    r = studio.renderer.render(face.vertices, "front", 512)
+    lm, _ = r.project(face.vertices[studio.mesh.landmarks68])
+    lm = lm - 0.5
+    h, w = r.color.shape[:2]
+    region = _face_region(lm, h, w)
+    pixels = r.color.copy()
+    brow_top = lm[17:27, 1].min()
+    nose = np.linalg.norm(lm[27] - lm[33])
+    fringe = slice(int(brow_top - 0.45 * nose), int(brow_top - 0.1 * nose))  # rows of a dark fringe
+    pixels[fringe] = (70, 45, 25)
+    kept = _forehead_skin(pixels, lm, region)
+    in_fringe = region[fringe] > 0.99
+    assert in_fringe.sum() > 200 and kept[fringe][in_fringe].max() < 0.05  # the hair is left out
+    cheeks = slice(int(lm[[36, 45], 1].max()) + 5, int(lm[[48, 54], 1].min()) - 5)
+    np.testing.assert_array_equal(kept[cheeks], region[cheeks])  # below the brows: untouched
+    # the bare forehead (the render's own skin) is kept
+    assert np.array_equal(_forehead_skin(r.color, lm, region) > 0.9, region > 0.9)

@@ -21,7 +21,8 @@ from scipy.ndimage import binary_dilation, distance_transform_edt, map_coordinat
 from scipy.spatial import cKDTree
 
 from ..constants import (PHOTO_TEXTURE_DEPTH_TOLERANCE_MM, PHOTO_TEXTURE_FACING_FULL, PHOTO_TEXTURE_FACING_MIN,
-                         PHOTO_TEXTURE_SIZE)
+                         PHOTO_TEXTURE_FOREHEAD_START, PHOTO_TEXTURE_SIZE, PHOTO_TEXTURE_SKIN_HUE,
+                         PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO)
 from ..calibration.untangle import triangle_normals
 from ..errors import StudioError
 from ..generic.mesh import GenericMesh
@@ -149,6 +150,36 @@ def _face_region(landmarks: np.ndarray, h: int, w: int) -> np.ndarray:
     return np.clip(depth / feather, 0.0, 1.0)
 
 
+def _forehead_skin(pixels: np.ndarray, landmarks: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """(h, w) 0..1: ``region`` with the forehead kept only where it looks like
+    the face's skin, so that a fringe of hair or a hat brim above the brows is
+    not baked into the forehead (the mirror side or the skin colour fills it)."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    up = lm[27] - lm[33]
+    u = up / max(float(np.linalg.norm(up)), 1e-9)
+    rows, cols = np.nonzero(region > 0)
+    if not len(rows):
+        return region
+    xy = np.c_[cols, rows].astype(np.float64)
+    # "up" is towards -y in the image: height above the brows' top, in nose lengths
+    above = (xy @ u - (lm[17:27] @ u).max()) / max(float(np.linalg.norm(up)), 1e-9)
+    forehead = above > PHOTO_TEXTURE_FOREHEAD_START
+    colour = pixels[rows, cols].astype(np.float64) + 1.0
+    # the face's skin: the region below the eyes, above the mouth corners (cheeks and nose)
+    cheek = ((xy @ u) < (lm[[36, 45]] @ u).min()) & ((xy @ u) > (lm[[48, 54]] @ u).max())
+    if cheek.sum() < 20 or not forehead.any():
+        return region
+    skin = np.median(colour[cheek], axis=0)
+    lum = colour.mean(axis=1)
+    dark = np.abs(np.log(lum / skin.mean()))  # hair is usually darker (or lighter) than skin
+    hue = np.abs(colour / lum[:, None] - skin / skin.mean()).sum(axis=1)  # or another hue
+    unlike = dark / np.log(PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO) + hue / PHOTO_TEXTURE_SKIN_HUE
+    keep = 1.0 - np.clip(unlike - 1.0, 0.0, 1.0)  # skin-like: 1; twice as unlike as allowed: 0
+    out = region.copy()
+    out[rows[forehead], cols[forehead]] *= keep[forehead]
+    return out
+
+
 def _smooth(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
     return t * t * (3 - 2 * t)
@@ -199,7 +230,7 @@ def bake(mesh: GenericMesh, posed: np.ndarray, fit: PhotoFit, pixels: np.ndarray
     zbuf = zbuf.reshape(gh, gw)
     # cells no vertex fell into take their neighbours' depth (no holes in the buffer)
     zbuf = np.where(np.isfinite(zbuf), zbuf, maximum_filter(zbuf, size=3))
-    region = _face_region(fit.landmarks, h, w)
+    region = _forehead_skin(pixels, fit.landmarks, _face_region(fit.landmarks, h, w))
 
     # per vertex once, then interpolated per texel: its image position, depth and
     # facing (exact for the scaled-orthographic camera, whose projection is linear;
