@@ -93,6 +93,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
     p.add_argument("--browser", action="store_true", help="open a browser tab")
 
+    p = sub.add_parser("caricature", help="a caricature (factor > 1) or anti-caricature (< 1) of a face")
+    p.add_argument("face", help="the face: an FDP file (.fdp.json)")
+    p.add_argument("--factor", type=_number,
+                   help="exaggeration: 1 the face itself, 1.5 a caricature, 0.5 halfway to the mean face (0..4)")
+    p.add_argument("--top", type=_positive_int, default=None,
+                   help="exaggerate only the face's TOP most distinctive proportions")
+    p.add_argument("--proportions", type=_formats, default=None,
+                   help="exaggerate these proportions (comma-separated names; --list shows them)")
+    p.add_argument("--list", action="store_true", help="list the face's proportions (z-scores) and stop")
+    p.add_argument("--out", help="output folder")
+    p.add_argument("--name", default=None, help="file name stem (default: the face's, + _caricature)")
+    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
+                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
+    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
+
     p = sub.add_parser("calibrate", help="calibrate the generic face to an FDP file")
     p.add_argument("fdp_file", help="an FDP file (.fdp.json)")
     p.add_argument("--out", required=True, help="output folder")
@@ -211,6 +226,28 @@ def run(args: argparse.Namespace) -> int:
         print(f"photo face from {g['landmarks']} landmarks: reprojection error {g['nme']:.3f} of the eye "
               f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in g['yaw_pitch_roll_deg'])} deg{also}; "
               f"wrote {len(files)} files to {args.out}")
+    elif args.command == "caricature":
+        import numpy as np
+
+        face = studio.load_face(args.face)
+        stats = studio.proportion_stats
+        if args.list:
+            z = stats.z(face.fdps)
+            for k in np.argsort(-np.abs(z), kind="stable"):
+                print(f"{stats.proportions.names[k]:32s} {z[k]:+6.2f} SD   {stats.proportions.labels[k]}")
+            return 0
+        if not args.out or args.factor is None:
+            raise StudioError("--factor and --out are required (or --list)")
+        made, c = studio.caricature(face, args.factor, args.top, args.proportions)
+        if args.name:
+            from .face import check_name
+
+            made.name = check_name(args.name)
+        files = made.save(Path(args.out), args.formats, args.size)
+        folds = made.calibration.folds_left
+        print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
+              f"{c.distinctiveness:.2f} SD, Mahalanobis {face.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
+              f"{folds} flipped triangles; wrote {len(files)} files to {args.out}")
     elif args.command == "calibrate":
         face = studio.load_face(args.fdp_file)
         files = face.save(Path(args.out), ("fdp",) + tuple(f for f in args.formats if f != "fdp"), args.size)

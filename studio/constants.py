@@ -176,3 +176,16 @@ PHOTO_TEXTURE_DEPTH_TOLERANCE_MM = 5.0
 PHOTO_TEXTURE_FOREHEAD_START = 0.05
 PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO = 1.5
 PHOTO_TEXTURE_SKIN_HUE = 0.15
+
+# --- caricature (studio/generators/caricature.py) -----------------------------
+#: Exaggeration factors the caricature accepts: 0 is the mean face (the
+#: extreme anti-caricature), 1 the face itself; beyond 4 faces leave anything
+#: human and the calibration folds.
+CARICATURE_MAX_FACTOR = 4.0
+#: Gauss-Newton iterations of the proportions caricature.
+CARICATURE_ITERATIONS = 8
+#: Finite-difference step for the proportions' Jacobian (mm).
+CARICATURE_STEP_MM = 0.01
+#: Weight of the change against the proportions' targets: missing a target by
+#: one population SD costs as much as moving this many SD along a mode.
+CARICATURE_SD_PER_MODE = 10.0

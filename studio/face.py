@@ -39,6 +39,14 @@ def check_formats(formats) -> tuple[str, ...]:
     return formats
 
 
+def check_name(name: str) -> str:
+    """A file name stem from the user (letters, digits, - and _ only)."""
+    name = name.strip()
+    if not name or len(name) > 64 or not all(c.isalnum() or c in "-_" for c in name):
+        raise StudioError("file name: use 1 to 64 letters, digits, '-' or '_'")
+    return name
+
+
 @dataclass(eq=False)
 class Face:
     """A face: 84 feature points and how they were made.

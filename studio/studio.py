@@ -97,6 +97,13 @@ class Studio:
                                                          "database_sigma": db.sigma})
 
     @cached_property
+    def proportion_stats(self):
+        """The database's facial proportions (``rules/proportions.toml``): mean and SD of each."""
+        from .population.proportions import ProportionStats, load_proportions
+
+        return ProportionStats.of(load_proportions(), self.database.fdps)
+
+    @cached_property
     def calibrator(self) -> Calibrator:
         return Calibrator(self.mesh, self.feature_points)
 
@@ -327,6 +334,43 @@ class Studio:
             made.appearance = Appearance(tuple(float(c) for c in skin), None, 1.0, (("skin_tone", "from photo"),))
             made.generator["texture_from_photo"] = round(float((seen > 0.5).mean()), 4)
         return made, result
+
+    def caricature(self, face: Face, factor: float, top: int | None = None,
+                   proportions: tuple[str, ...] | None = None):
+        """A caricature (factor > 1) or anti-caricature (factor < 1) of a face.
+
+        Parameters
+        ----------
+        face : Face
+        factor : float
+            0 (the mean face) .. ``CARICATURE_MAX_FACTOR``; 1 is the face itself.
+        top : int, optional
+            Exaggerate the face's ``top`` most distinctive proportions only.
+        proportions : tuple of str, optional
+            Exaggerate these proportions (names of ``rules/proportions.toml``).
+            Without ``top`` or ``proportions``: the whole difference from the
+            mean face.
+
+        Returns
+        -------
+        Face, Caricature
+            The new face (same appearance and texture) and the arithmetic.
+        """
+        from .generators.caricature import caricature
+
+        stats = self.proportion_stats
+        model = self.model
+        c = caricature(face.fdps, model.mean, stats, factor, top, proportions,
+                       model.components * model.sigma[:, None])
+        names = stats.proportions.names
+        generator = {"name": "caricature", "factor": c.factor, "mode": c.mode,
+                     "exaggerated": list(c.selected) if c.mode == "proportions" else "difference from the mean face",
+                     "proportions_z": {n: [round(float(a), 3), round(float(b), 3)]
+                                       for n, a, b in zip(names, c.z_before, c.z_after)},
+                     "source": {"name": face.name, "generator": face.generator}}
+        made = self.face_from_fdps(c.points, generator, name=f"{face.name}_caricature", appearance=face.appearance)
+        made.texture = face.texture  # the same UV layout: a photo face keeps its skin
+        return made, c
 
     def write_photo(self, out: str | Path, source, landmarks=None, face: int | None = None,
                     backend: str = "mediapipe", formats=FORMATS, size: int = 512, profile=None,

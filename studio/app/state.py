@@ -14,8 +14,10 @@ from dataclasses import dataclass
 
 import streamlit as st
 
+
 from ..errors import StudioError
 from ..face import Face
+from ..face import check_name as check_name  # noqa: F401  (one rule for the CLI and the app)
 from ..io.fdp_file import fdp_bytes, parse_fdp_bytes
 from ..io.mesh_export import glb_bytes, obj_files, ply_bytes
 from ..render.materials import Appearance
@@ -78,12 +80,6 @@ def describe(face: Face) -> str:
     return f"{kind} face"
 
 
-def check_name(name: str) -> str:
-    """A file name stem from the user (letters, digits, - and _ only)."""
-    name = name.strip()
-    if not name or len(name) > 64 or not all(c.isalnum() or c in "-_" for c in name):
-        raise StudioError("file name: use 1 to 64 letters, digits, '-' or '_'")
-    return name
 
 
 @dataclass(frozen=True)
