@@ -189,3 +189,6 @@ CARICATURE_STEP_MM = 0.01
 #: Weight of the change against the proportions' targets: missing a target by
 #: one population SD costs as much as moving this many SD along a mode.
 CARICATURE_SD_PER_MODE = 10.0
+#: How firmly the proportions not being exaggerated keep their values,
+#: relative to the ones being changed.
+CARICATURE_OTHERS_WEIGHT = 0.3

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration.rigid import kabsch
-from ..constants import CARICATURE_ITERATIONS, CARICATURE_MAX_FACTOR, CARICATURE_SD_PER_MODE, CARICATURE_STEP_MM
+from ..constants import (CARICATURE_ITERATIONS, CARICATURE_MAX_FACTOR, CARICATURE_OTHERS_WEIGHT,
+                         CARICATURE_SD_PER_MODE, CARICATURE_STEP_MM)
 from ..errors import StudioError
 from ..population.proportions import ProportionStats
 
@@ -134,6 +135,7 @@ def proportion_targets(z: np.ndarray, factor: float, top: int | None = None,
 
 
 def exaggerate_proportions(points: np.ndarray, stats: ProportionStats, target: np.ndarray, modes: np.ndarray,
+                           selected: np.ndarray | None = None,
                            iterations: int = CARICATURE_ITERATIONS) -> np.ndarray:
     """Change a face as little as possible, in the population's own terms, to
     take on proportions ``target``.
@@ -154,6 +156,10 @@ def exaggerate_proportions(points: np.ndarray, stats: ProportionStats, target: n
         Proportions vector to reach (population SD units).
     modes : (t, 252) float
         The model's components times their SD (mm per SD).
+    selected : (P,) bool, optional
+        The proportions being changed; the others hold on to theirs with
+        weight ``CARICATURE_OTHERS_WEIGHT`` (proportions that share a measure
+        cannot all be kept).
 
     Returns
     -------
@@ -164,13 +170,14 @@ def exaggerate_proportions(points: np.ndarray, stats: ProportionStats, target: n
     w = np.zeros(len(modes))
     step = CARICATURE_STEP_MM
     lam = 1.0 / CARICATURE_SD_PER_MODE
+    weight = np.ones(len(target)) if selected is None else np.where(selected, 1.0, CARICATURE_OTHERS_WEIGHT)
     for _ in range(iterations):
         x = x0 + w @ modes
         z = stats.z(x.reshape(-1, 3))
         probe = x[None] + step * np.eye(n)
         jac = ((stats.z(probe.reshape(n, -1, 3)) - z).T / step) @ modes.T  # (P, t)
-        a = np.vstack([jac, lam * np.eye(len(w))])
-        b = -np.r_[z - target, lam * w]
+        a = np.vstack([weight[:, None] * jac, lam * np.eye(len(w))])
+        b = -np.r_[weight * (z - target), lam * w]
         try:
             dw, *_ = np.linalg.lstsq(a, b, rcond=None)
         except np.linalg.LinAlgError as exc:
@@ -227,5 +234,5 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     target, selected = proportion_targets(z0, factor, None if names else int(top), chosen)
     if modes is None:
         raise StudioError("the proportions caricature needs the model's modes")
-    out = exaggerate_proportions(p, stats, target, modes)
+    out = exaggerate_proportions(p, stats, target, modes, selected)
     return Caricature(out, factor, "proportions", tuple(np.array(names_all)[selected]), z0, stats.z(out), target)

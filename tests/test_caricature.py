@@ -1,0 +1,175 @@
+"""Facial proportions and caricatures (issue 6, the arithmetic and the command)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from studio.calibration.rigid import kabsch
+from studio.cli import main
+from studio.errors import DataFileError, StudioError
+from studio.generators.caricature import caricature, check_factor, exaggerate_difference, proportion_targets
+from studio.population.measures import load_measures
+from studio.population.proportions import MIN_PROPORTIONS, load_proportions, parse_proportions
+
+
+@pytest.fixture(scope="module")
+def stats(studio):
+    return studio.proportion_stats
+
+
+@pytest.fixture(scope="module")
+def modes(studio):
+    return studio.model.components * studio.model.sigma[:, None]
+
+
+def test_proportions_are_data_with_enough_entries(stats):
+    p = load_proportions()
+    assert len(p) >= MIN_PROPORTIONS and len(set(p.names)) == len(p)
+    z = stats.z(stats_population_fdps(stats))
+    np.testing.assert_allclose(z.mean(axis=0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(z.std(axis=0), 1.0, atol=1e-9)
+
+
+def stats_population_fdps(stats):
+    from studio.population.database import default_database
+
+    return default_database().fdps
+
+
+def test_proportions_file_is_checked():
+    m = load_measures()
+    ok = {"format_version": 1, "proportion": [{"name": f"p{k}", "formula": "nose_length / face_length"}
+                                              for k in range(MIN_PROPORTIONS)]}
+    assert len(parse_proportions(ok, m)) == MIN_PROPORTIONS
+    for doc, message in [({"proportion": []}, "no \\[\\[proportion\\]\\]"),
+                         ({"proportion": ok["proportion"][:3]}, "at least 15"),
+                         ({"proportion": [{"name": "x", "formula": "nose_length / nope"}] * 15}, "nope"),
+                         ({"proportion": [{"name": "face_length", "formula": "nose_length"}]}, "new snake_case")]:
+        with pytest.raises(DataFileError, match=message):
+            parse_proportions(doc, m)
+
+
+def test_proportions_are_invariant_to_pose_and_scale(studio, stats, rng):
+    x = studio.database.fdps[5]
+    a = np.radians(rng.uniform(-40, 40, 3))
+    from scipy.spatial.transform import Rotation
+
+    moved = 1.3 * x @ Rotation.from_rotvec(a).as_matrix().T + rng.normal(0, 50, 3)
+    np.testing.assert_allclose(stats.proportions.evaluate(moved), stats.proportions.evaluate(x), rtol=1e-9)
+
+
+def test_difference_caricature_properties(studio, stats, rng):
+    mean = studio.model.mean
+    x = studio.database.fdps[7]
+    np.testing.assert_allclose(caricature(x, mean, stats, 1.0).points, x, atol=1e-9)  # factor 1: the face
+    zero = caricature(x, mean, stats, 0.0).points  # factor 0: the mean face, in the face's pose
+    rot, trans = kabsch(mean, zero)
+    np.testing.assert_allclose(mean @ rot.T + trans, zero, atol=1e-6)
+    # Mahalanobis distance grows with the factor, exactly
+    m1 = studio.model.mahalanobis(x, align=True)
+    for f in (0.5, 1.5, 2.5):
+        got = studio.model.mahalanobis(caricature(x, mean, stats, f).points, align=True)
+        assert got == pytest.approx(f * m1, rel=1e-6)
+    # a rigid motion of the face moves its caricature the same way
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_rotvec(rng.normal(0, 0.3, 3)).as_matrix()
+    t = rng.normal(0, 20, 3)
+    np.testing.assert_allclose(exaggerate_difference(x @ r.T + t, mean, 1.7),
+                               exaggerate_difference(x, mean, 1.7) @ r.T + t, atol=1e-6)
+
+
+def test_distinctiveness_rises_with_the_factor(studio, stats, modes):
+    mean = studio.model.mean
+    for i in range(5):
+        x = studio.database.fdps[i]
+        for kw in ({}, {"top": 5}):
+            d = [caricature(x, mean, stats, f, modes=modes, **kw).distinctiveness for f in (0.5, 1.0, 1.5, 2.0)]
+            assert np.all(np.diff(d) > 0), (i, kw, d)
+
+
+def test_top_proportions_reach_their_targets(studio, stats, modes):
+    x = studio.database.fdps[11]
+    c = caricature(x, studio.model.mean, stats, 1.8, top=4, modes=modes)
+    assert c.mode == "proportions" and len(c.selected) == 4
+    order = np.argsort(-np.abs(c.z_before))[:4]
+    assert set(c.selected) == {stats.proportions.names[k] for k in order}
+    # each goes most of the way (the change is regularised: a least-Mahalanobis compromise)
+    wanted, got = 0.8 * c.z_before[order], c.z_after[order] - c.z_before[order]
+    assert np.all(got * wanted > 0) and np.all(np.abs(got) >= 0.85 * np.abs(wanted)), (got, wanted)
+    others = np.setdiff1d(np.arange(len(c.z_before)), order)
+    shift = np.abs(c.z_after[others] - c.z_before[others])
+    # the rest keep theirs, roughly (proportions sharing a measure move together)
+    assert shift.max() < 1.0 and shift.mean() < 0.35
+    # named proportions
+    c2 = caricature(x, studio.model.mean, stats, 2.0, names=("nose_width_to_face_width",), modes=modes)
+    k = stats.proportions.index("nose_width_to_face_width")
+    assert abs(c2.z_after[k] - c2.z_before[k]) >= 0.7 * abs(c2.z_before[k])
+
+
+def test_weighted_targets():
+    z = np.array([2.0, -1.0, 0.5])
+    t, sel = proportion_targets(z, 1.5)
+    np.testing.assert_allclose(t, z * (1 + 0.5 * np.abs(z) / 2.0))
+    assert sel.all()
+    t, sel = proportion_targets(z, 3.0, top=1)
+    np.testing.assert_allclose(t, [6.0, -1.0, 0.5])
+
+
+@pytest.mark.parametrize("factor, message", [(float("nan"), "finite"), (-0.5, "between 0"), (1e9, "between 0"),
+                                             ("abc", "a number"), (None, "a number")])
+def test_bad_factors(factor, message):
+    with pytest.raises(StudioError, match=message):
+        check_factor(factor)
+
+
+def test_bad_caricature_requests(studio, stats, modes):
+    x = studio.database.fdps[0]
+    mean = studio.model.mean
+    with pytest.raises(StudioError, match="unknown proportion 'nose'"):
+        caricature(x, mean, stats, 1.5, names=("nose",), modes=modes)
+    with pytest.raises(StudioError, match="not both"):
+        caricature(x, mean, stats, 1.5, top=2, names=("eye_opening",), modes=modes)
+    with pytest.raises(StudioError, match="top must be a whole number from 1 to 20"):
+        caricature(x, mean, stats, 1.5, top=0, modes=modes)
+    bad = x.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(StudioError, match="84 finite"):
+        caricature(bad, mean, stats, 1.5)
+
+
+@pytest.fixture(scope="module")
+def face_file(studio, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("car")
+    face = studio.random_faces(1, seed=3, sigma=2.0)[0]
+    return face.save(folder, ("fdp",))[0]
+
+
+@pytest.mark.render
+def test_caricature_command(capsys, face_file, tmp_path):
+    code = main(["caricature", str(face_file), "--factor", "1.5", "--out", str(tmp_path / "c"), "--formats", "fdp,glb"])
+    out = capsys.readouterr().out
+    assert code == 0 and "difference caricature x1.5" in out and "0 flipped triangles" in out
+    doc = json.loads(next((tmp_path / "c").glob("*.fdp.json")).read_text())
+    g = doc["generator"]
+    assert g["name"] == "caricature" and g["factor"] == 1.5 and len(g["proportions_z"]) == 20
+    assert (tmp_path / "c" / "face_0000_caricature.glb").exists()
+    code = main(["caricature", str(face_file), "--list"])
+    lines = capsys.readouterr().out.splitlines()
+    assert code == 0 and len(lines) == 20 and " SD " in lines[0]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--factor", "nan"], "finite"), (["--factor", "-1"], "between 0"), (["--factor", "99"], "between 0"),
+    (["--factor", "x"], "not a number"), (["--factor", "2", "--top", "0"], "from 1 to 20"),
+    (["--factor", "2", "--proportions", "nose"], "unknown proportion"), ([], "--factor and --out"),
+    (["--factor", "2", "--name", "../x"], "file name")])
+def test_caricature_command_bad_input(capsys, face_file, tmp_path, args, message):
+    code = main(["caricature", str(face_file), "--out", str(tmp_path / "bad"), *args] if args else
+                ["caricature", str(face_file)])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "bad").exists()
