@@ -31,28 +31,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--faces", type=int, default=100)
     args = ap.parse_args()
-    from studio.generators.caricature import caricature
     from studio.studio import Studio
 
     studio = Studio()
     db, model, stats = studio.database, studio.model, studio.proportion_stats
-    modes = model.components * model.sigma[:, None]
     print(f"Face Studio caricature benchmark - {platform.node()}, Python {platform.python_version()}")
     rows = []
     for label, kw in (("difference", {}), ("top-5 proportions", {"top": 5})):
         nearest_self, growth, monotonic, folded, folds, times = 0, [], 0, 0, 0, []
         for i in range(args.faces):
             x = db.fdps[i]
+            source = studio.face_from_fdps(x, name=f"db{i}")
             t = time.perf_counter()
-            c15 = caricature(x, model.mean, stats, 1.5, modes=modes, **kw)
+            _, c15 = studio.caricature(source, 1.5, **kw)
             times.append(time.perf_counter() - t)
             d = np.linalg.norm((stats.population - stats.proportions.evaluate(c15.points)) / stats.sd, axis=1)
             nearest_self += int(np.argmin(d) == i)
             growth.append(float(model.mahalanobis(c15.points, align=True) / model.mahalanobis(x, align=True)))
-            dist = [caricature(x, model.mean, stats, f, modes=modes, **kw).distinctiveness for f in (0.5, 1.0, 1.5, 2.0)]
+            dist = [studio.caricature(source, f, **kw)[1].distinctiveness for f in (0.5, 1.0, 1.5, 2.0)]
             monotonic += int(np.all(np.diff(dist) > 0))
-            c2 = caricature(x, model.mean, stats, 2.0, modes=modes, **kw)
-            face = studio.face_from_fdps(c2.points)
+            face, _ = studio.caricature(source, 2.0, **kw)
             n = face.calibration.folds_left
             folded += int(n > 0)
             folds += n

@@ -360,11 +360,8 @@ class Studio:
 
         stats = self.proportion_stats
         model = self.model
-        f = self.feature_points
-        # the inner lips' seam: upper points resting on lower ones (MPEG-4 2.2/2.3, 2.7/2.9, 2.6/2.8)
-        seam = np.array([(f.index(a), f.index(b)) for a, b in (("2.2", "2.3"), ("2.7", "2.9"), ("2.6", "2.8"))])
         c = caricature(face.fdps, model.mean, stats, factor, top, proportions,
-                       model.components * model.sigma[:, None], seam)
+                       model.components * model.sigma[:, None])
         names = stats.proportions.names
         generator = {"name": "caricature", "factor": c.factor, "mode": c.mode,
                      "exaggerated": list(c.selected) if c.mode == "proportions" else "difference from the mean face",

@@ -173,20 +173,3 @@ def test_caricature_command_bad_input(capsys, face_file, tmp_path, args, message
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "bad").exists()
-
-
-def test_closed_lips_do_not_cross(studio, stats):
-    from studio.generators.caricature import keep_contacts
-
-    f = studio.feature_points
-    a, b = f.index("2.2"), f.index("2.3")
-    x = studio.database.fdps[3].copy()
-    x[a, 1] = x[b, 1] - 0.3  # lips pressed: the upper inner lip a little below the lower
-    crossed = x.copy()
-    crossed[a, 1] -= 2.0  # an exaggeration pushing it through
-    fixed = keep_contacts(x, crossed, np.array([[a, b]]), np.array([0.0, 1.0, 0.0]))
-    assert fixed[a, 1] - fixed[b, 1] == pytest.approx(-0.3)
-    assert fixed[a, 1] + fixed[b, 1] == pytest.approx(crossed[a, 1] + crossed[b, 1])  # parted half each
-    apart = x.copy()
-    apart[a, 1] += 5.0
-    np.testing.assert_array_equal(keep_contacts(x, apart, np.array([[a, b]]), np.array([0.0, 1.0, 0.0])), apart)

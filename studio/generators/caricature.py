@@ -101,30 +101,6 @@ def exaggerate_difference(points: np.ndarray, mean: np.ndarray, factor: float) -
     return (out - trans) @ rot
 
 
-def keep_contacts(source: np.ndarray, result: np.ndarray, pairs: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """Closed lips stay closed: an exaggeration must not push an upper point
-    through the lower one it rests on (the inner lips' seam), which folds the
-    skin. Each (upper, lower) pair's gap along ``up`` is kept at no less than
-    the source's where that is closed (<= 0), else at no less than 0.
-
-    Parameters
-    ----------
-    source, result : (84, 3) float
-    pairs : (k, 2) int
-        Feature-point rows (upper, lower).
-    up : (3,) float
-        The face's up direction (unit).
-    """
-    out = np.array(result, dtype=np.float64)
-    for a, b in pairs:
-        floor = min(float((source[a] - source[b]) @ up), 0.0)
-        gap = float((out[a] - out[b]) @ up)
-        if gap < floor:  # part the two, half each
-            out[a] += 0.5 * (floor - gap) * up
-            out[b] -= 0.5 * (floor - gap) * up
-    return out
-
-
 def proportion_targets(z: np.ndarray, factor: float, top: int | None = None,
                        chosen: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Target proportions vector and which entries it changes.
@@ -214,7 +190,7 @@ def exaggerate_proportions(points: np.ndarray, stats: ProportionStats, target: n
 
 def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, factor: float,
                top: int | None = None, names: tuple[str, ...] | None = None,
-               modes: np.ndarray | None = None, contacts: np.ndarray | None = None) -> Caricature:
+               modes: np.ndarray | None = None) -> Caricature:
     """A caricature (factor > 1) or anti-caricature (factor < 1) of an FDP set.
 
     Parameters
@@ -233,9 +209,6 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     modes : (t, 252) float
         The statistical model's modes (mm per population SD); needed by the
         proportions caricature.
-    contacts : (k, 2) int, optional
-        Feature-point rows (upper, lower) that touch, e.g. the inner lips:
-        kept from crossing (:func:`keep_contacts`).
 
     Returns
     -------
@@ -250,7 +223,7 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     if top is not None and names:
         raise StudioError("choose the proportions by top or by name, not both")
     if top is None and not names:
-        out = _contacts(p, exaggerate_difference(p, mean, factor), contacts, mean)
+        out = exaggerate_difference(p, mean, factor)
         return Caricature(out, factor, "difference", names_all, z0, stats.z(out))
     chosen = None
     if names:
@@ -261,12 +234,5 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     target, selected = proportion_targets(z0, factor, None if names else int(top), chosen)
     if modes is None:
         raise StudioError("the proportions caricature needs the model's modes")
-    out = _contacts(p, exaggerate_proportions(p, stats, target, modes, selected), contacts, mean)
+    out = exaggerate_proportions(p, stats, target, modes, selected)
     return Caricature(out, factor, "proportions", tuple(np.array(names_all)[selected]), z0, stats.z(out), target)
-
-
-def _contacts(source: np.ndarray, result: np.ndarray, contacts: np.ndarray | None, mean: np.ndarray) -> np.ndarray:
-    if contacts is None or not len(contacts):
-        return result
-    rot, _ = kabsch(mean, source)  # the face's pose: its up is the mean face's +y turned
-    return keep_contacts(source, result, np.asarray(contacts), rot @ np.array([0.0, 1.0, 0.0]))
