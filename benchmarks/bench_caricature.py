@@ -11,7 +11,9 @@ measured / target):
   alignment) over the source's;
 - distinctiveness (length of the proportions vector) rising with the factor
   (0.5, 1, 1.5, 2) on every face;
-- flipped triangles after calibration at factor 2 (none allowed);
+- flipped triangles after calibration at factor 2 (none allowed), and how
+  far the feature points gave way where the mesh blended back to the source
+  to avoid folds (the largest per face);
 
 for the difference caricature (the default) and for the top-5 proportions one.
 """
@@ -38,7 +40,7 @@ def main() -> None:
     print(f"Face Studio caricature benchmark - {platform.node()}, Python {platform.python_version()}")
     rows = []
     for label, kw in (("difference", {}), ("top-5 proportions", {"top": 5})):
-        nearest_self, growth, monotonic, folded, folds, times = 0, [], 0, 0, 0, []
+        nearest_self, growth, monotonic, folded, folds, times, give = 0, [], 0, 0, 0, [], []
         for i in range(args.faces):
             x = db.fdps[i]
             source = studio.face_from_fdps(x, name=f"db{i}")
@@ -52,6 +54,7 @@ def main() -> None:
             monotonic += int(np.all(np.diff(dist) > 0))
             face, _ = studio.caricature(source, 2.0, **kw)
             n = face.calibration.folds_left
+            give.append(float(face.calibration.fdp_error_mm.max()))
             folded += int(n > 0)
             folds += n
             face.release()
@@ -65,6 +68,8 @@ def main() -> None:
                   f"{monotonic / n:.2f}"),
                  (f"{label}: x2 faces with flipped triangles", f"{folded} / {n}", f"0 / {n}", "-"),
                  (f"{label}: x2 flipped triangles in all", f"{folds}", "0", "-"),
+                 (f"{label}: x2 feature points giving way (max mm; median, p90)",
+                  f"{np.median(give):.1f}; {np.percentile(give, 90):.1f}", "-", "-"),
                  (f"{label}: time per caricature (median)", f"{np.median(times) * 1e3:.1f} ms", "-", "-")]
     print_table(rows)
 

@@ -58,6 +58,11 @@ RIGID_EDGE_TOLERANCE = 1e-3
 #: Unfolding of flipped triangles: the smoothing radii (mm) tried in turn
 #: around each fold (see studio/calibration/untangle.py).
 UNTANGLE_RADII_MM = (0.75, 1.5, 3.0, 6.0)
+#: Where even that leaves folds and a fold-free version of the face exists (a
+#: caricature's source), the mesh blends back to it around each fold: a
+#: Gaussian of this radius (mm), halfway per round, at most this many rounds.
+RELAX_SIGMA_MM = 4.0
+RELAX_ITERATIONS = 30
 
 # --- muscles ---------------------------------------------------------------
 #: The ridge on muscle activations is charged per (peak displacement / this)^2,

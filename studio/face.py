@@ -64,6 +64,9 @@ class Face:
         Skin and iris colour, eyebrow thickness (renders, exports, the FDP file).
     texture : (S, S, 3) uint8, optional
         A photo baked into the skin's UV tile (photo faces): OBJ and GLB carry it.
+    fold_reference : Face, optional
+        A fold-free face this one was made from (a caricature's source): its
+        mesh is what the calibration falls back to around folds.
     """
 
     fdps: np.ndarray
@@ -72,11 +75,13 @@ class Face:
     name: str = "face"
     appearance: Appearance = field(default_factory=Appearance)
     texture: np.ndarray | None = field(default=None, repr=False)
+    fold_reference: "Face | None" = field(default=None, repr=False)
 
     @cached_property
     def calibration(self) -> CalibrationResult:
         """The calibrated generic face (computed once)."""
-        return self.studio.calibrator.calibrate(self.fdps)
+        ref = None if self.fold_reference is None else self.fold_reference.vertices
+        return self.studio.calibrator.calibrate(self.fdps, fold_reference=ref)
 
     @property
     def vertices(self) -> np.ndarray:

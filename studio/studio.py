@@ -361,7 +361,7 @@ class Studio:
         stats = self.proportion_stats
         model = self.model
         c = caricature(face.fdps, model.mean, stats, factor, top, proportions,
-                       model.components * model.sigma[:, None])
+                       model.components * model.sigma[:, None], tuple((p.fdp_rows, p.follow_rows) for p in self.parts))
         names = stats.proportions.names
         generator = {"name": "caricature", "factor": c.factor, "mode": c.mode,
                      "exaggerated": list(c.selected) if c.mode == "proportions" else "difference from the mean face",
@@ -370,6 +370,7 @@ class Studio:
                      "source": {"name": face.name, "generator": face.generator}}
         made = self.face_from_fdps(c.points, generator, name=f"{face.name}_caricature", appearance=face.appearance)
         made.texture = face.texture  # the same UV layout: a photo face keeps its skin
+        made.fold_reference = face  # where the exaggeration would fold the skin, it gives way to the source
         return made, c
 
     def write_photo(self, out: str | Path, source, landmarks=None, face: int | None = None,

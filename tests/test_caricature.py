@@ -173,3 +173,52 @@ def test_caricature_command_bad_input(capsys, face_file, tmp_path, args, message
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.render
+def test_strong_caricatures_do_not_fold(studio):
+    """At factor 2 the exaggerated lids and lips would fold the skin; the
+    calibration gives way to the source face around those folds."""
+    for seed in (3, 4):
+        face = studio.random_faces(1, seed=seed, sigma=3.0)[0]
+        made, _ = studio.caricature(face, 2.0)
+        cal = made.calibration
+        assert cal.folds_left == 0
+        if seed == 3:  # this one would fold: some feature points gave way (so the fallback ran)
+            assert cal.fdp_error_mm.max() > 0.2
+        assert np.median(cal.fdp_error_mm) < 0.5  # most feature points are where the caricature put them
+
+
+def test_relax_towards_unfolds_and_stops(studio):
+    from studio.calibration.untangle import flipped_triangles, relax_towards
+
+    u = studio.calibrator.untangler
+    g = studio.mesh.vertices
+    bent = g.copy()
+    t = u.triangles[5000]
+    bent[t[0]] = g[t[1]] + 2.0 * (g[t[1]] - g[t[0]])  # a vertex pulled across its triangle
+    assert len(flipped_triangles(bent.astype(np.float32), None, u.triangles, u.generic_normals)) > 0
+    out, left = relax_towards(bent, g, u.triangles, u.generic_normals, g)
+    assert left == 0 and len(flipped_triangles(out.astype(np.float32), None, u.triangles, u.generic_normals)) == 0
+    far = np.linalg.norm(g - g[t[0]], axis=1) > 40.0
+    np.testing.assert_array_equal(out[far], bent[far])  # only near the fold
+
+
+def test_rigid_parts_move_with_the_skin_around_them(studio, rng):
+    from scipy.spatial.transform import Rotation
+
+    from studio.generators.caricature import carry_parts
+
+    x = studio.database.fdps[2]
+    parts = tuple((p.fdp_rows, p.follow_rows) for p in studio.parts)
+    assert all(len(f) >= 3 for _, f in parts)
+    r = Rotation.from_rotvec(rng.normal(0, 0.2, 3)).as_matrix()
+    moved = x @ r.T + [3.0, -2.0, 1.0]
+    wild = moved + rng.normal(0, 5.0, x.shape)  # the parts' own points thrown about
+    follows = np.concatenate([f for _, f in parts])
+    wild[follows] = moved[follows]
+    got = carry_parts(x, wild, parts)
+    for rows, _ in parts:  # the parts come back to the rigid motion of their surroundings
+        np.testing.assert_allclose(got[rows], moved[rows], atol=1e-6)
+    others = np.setdiff1d(np.arange(84), np.concatenate([rows for rows, _ in parts]))
+    np.testing.assert_array_equal(got[others], wild[others])

@@ -24,7 +24,7 @@ from ..generic.mesh import GenericMesh, load_generic_mesh
 from .rbf import two_pass_operator
 from .rigid import RigidPart, load_rigid_parts, place_rigid_parts
 from .statistical import IdentityFitter
-from .untangle import Untangler
+from .untangle import Untangler, relax_towards
 
 STAGES = ("a", "ab")
 
@@ -134,7 +134,7 @@ class Calibrator:
         return self.__dict__[key]
 
     def calibrate(self, target, stages: str = "ab", reliable_only: bool = False,
-                  pose: str = "model") -> CalibrationResult:
+                  pose: str = "model", fold_reference: np.ndarray | None = None) -> CalibrationResult:
         """Calibrate the generic face to an FDP set.
 
         Parameters
@@ -150,6 +150,12 @@ class Calibrator:
             "model" (default): the FDP set is in the generic face's frame, as
             FDP files are. "rigid": the set may be moved and turned anyhow;
             a rigid pose is estimated (see :mod:`.statistical`).
+        fold_reference : (V, 3) float, optional
+            A fold-free mesh of a nearby face in the same frame (a caricature's
+            source): where unfolding fails, the mesh blends back to it around
+            the folds (:func:`.untangle.relax_towards`), so the feature points
+            there give way rather than the skin folding. Without one (or if
+            folds remain) the generic face, posed, serves.
 
         Returns
         -------
@@ -168,6 +174,16 @@ class Calibrator:
             vertices += self.operator(reliable_only) @ residual.astype(np.float32)
         vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps, target)
         vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
+        if folds:
+            # last resorts, in turn: the given fold-free face, then the generic face itself (posed),
+            # which is fold-free by definition; each only around the folds
+            u = self.untangler
+            posed_generic = self.mesh.vertices @ fit.rotation.T + fit.translation
+            for reference in ([] if fold_reference is None else [fold_reference]) + [posed_generic]:
+                vertices, folds = relax_towards(vertices, reference, u.triangles, u.generic_normals @ fit.rotation.T,
+                                                self.mesh.vertices)
+                if not folds:
+                    break
         error = np.linalg.norm(self.fdps.positions(vertices) - target, axis=1)
         return CalibrationResult(vertices=vertices, coefficients=fit.coefficients, rotation=fit.rotation,
                                  translation=fit.translation, target=target, fdp_error_mm=error,

@@ -6,7 +6,7 @@ Rigid parts (eyeballs, the mouth interior) are listed as data in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -65,6 +65,7 @@ class RigidPart:
     vertices: np.ndarray  #: (n,) int64 vertex indices
     fdp_rows: np.ndarray  #: (k,) int64 feature points on the part
     fdp_weight: float  #: weight of each feature point in the rigid fit
+    follow_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  #: skin points around it
 
 
 @lru_cache(maxsize=2)
@@ -97,7 +98,16 @@ def load_rigid_parts(path: str | None = None) -> tuple[RigidPart, ...]:
         used = fdps.selector[rows].tocoo().col
         if len(rows) and not np.isin(used, idx).all():
             raise DataFileError(f"{where}: a feature point of the part lies off its vertices")
-        parts.append(RigidPart(name, idx, rows, weight))
+        follows = entry.get("follows", [])
+        if not isinstance(follows, list) or not all(isinstance(f, str) for f in follows):
+            raise DataFileError(f"{where}: follows must be a list of feature-point ids")
+        try:
+            follow = np.array([fdps.index(f) for f in follows], dtype=np.int64)
+        except DataFileError as exc:
+            raise DataFileError(f"{where}: follows: {exc}") from None
+        if np.isin(follow, rows).any() or (0 < len(follow) < 3):
+            raise DataFileError(f"{where}: follows needs 3 or more skin feature points, not the part's own")
+        parts.append(RigidPart(name, idx, rows, weight, follow))
     return tuple(parts)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..constants import UNTANGLE_RADII_MM
+from ..constants import RELAX_ITERATIONS, RELAX_SIGMA_MM, UNTANGLE_RADII_MM
 
 
 def triangle_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -162,3 +162,45 @@ class Untangler:
         if len(bad):
             return out, int(len(flipped_triangles(out, None, tris, normals)))
         return out, 0
+
+
+def relax_towards(vertices: np.ndarray, reference: np.ndarray, triangles: np.ndarray, normals: np.ndarray,
+                  generic: np.ndarray, sigma_mm: float = RELAX_SIGMA_MM, iterations: int = RELAX_ITERATIONS
+                  ) -> tuple[np.ndarray, int]:
+    """Blend a folded mesh back towards a fold-free one, only around the folds.
+
+    For meshes the untangler cannot unfold because their feature points
+    themselves cross (a caricature exaggerating thin lids or a closed mouth):
+    each round, the vertices near a flipped triangle (a Gaussian of
+    ``sigma_mm`` over the generic face) move halfway back to ``reference``,
+    until nothing is flipped. ``reference`` itself being fold-free, this ends.
+
+    Parameters
+    ----------
+    vertices, reference : (V, 3) float
+        The folded mesh and a fold-free one of the same face (same frame).
+    triangles : (T, 3) int
+    normals : (T, 3) float
+        The generic face's triangle normals in that frame.
+    generic : (V, 3) float
+        The generic mesh (distances are measured on it).
+
+    Returns
+    -------
+    vertices : (V, 3) float
+    remaining : int
+        Flipped triangles left after ``iterations`` rounds (normally 0).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    alpha = np.ones(len(v))
+    out = v
+    for _ in range(iterations):
+        out = ref + alpha[:, None] * (v - ref)
+        bad = flipped_triangles(out.astype(np.float32), None, triangles, normals)
+        if not len(bad):
+            return out, 0
+        seeds = np.unique(triangles[bad].ravel())
+        d, _ = cKDTree(generic[seeds]).query(generic, distance_upper_bound=3.0 * sigma_mm)
+        alpha *= 1.0 - 0.5 * np.exp(-0.5 * (np.minimum(d, 1e9) / sigma_mm) ** 2)
+    return out, int(len(flipped_triangles(out.astype(np.float32), None, triangles, normals)))

@@ -101,6 +101,29 @@ def exaggerate_difference(points: np.ndarray, mean: np.ndarray, factor: float) -
     return (out - trans) @ rot
 
 
+def carry_parts(source: np.ndarray, result: np.ndarray, parts: tuple[tuple[np.ndarray, np.ndarray], ...]
+                ) -> np.ndarray:
+    """Rigid parts moved with the skin around them, not exaggerated on their own.
+
+    An eyeball or the teeth exaggerated independently of the lids or lips
+    around them would push through the skin; instead each part's feature
+    points take the best rigid motion (Kabsch) of its surrounding skin
+    points from ``source`` to ``result``.
+
+    Parameters
+    ----------
+    source, result : (84, 3) float
+    parts : tuple of ((k,) int, (m,) int)
+        Per part: its feature-point rows and the rows of the skin points it follows.
+    """
+    out = np.array(result, dtype=np.float64)
+    for rows, follows in parts:
+        if len(rows) and len(follows):
+            rot, trans = kabsch(source[follows], result[follows])
+            out[rows] = source[rows] @ rot.T + trans
+    return out
+
+
 def proportion_targets(z: np.ndarray, factor: float, top: int | None = None,
                        chosen: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Target proportions vector and which entries it changes.
@@ -190,7 +213,7 @@ def exaggerate_proportions(points: np.ndarray, stats: ProportionStats, target: n
 
 def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, factor: float,
                top: int | None = None, names: tuple[str, ...] | None = None,
-               modes: np.ndarray | None = None) -> Caricature:
+               modes: np.ndarray | None = None, parts: tuple = ()) -> Caricature:
     """A caricature (factor > 1) or anti-caricature (factor < 1) of an FDP set.
 
     Parameters
@@ -209,6 +232,9 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     modes : (t, 252) float
         The statistical model's modes (mm per population SD); needed by the
         proportions caricature.
+    parts : tuple of ((k,) int, (m,) int)
+        The rigid parts' feature-point rows and the skin rows each follows
+        (:func:`carry_parts`).
 
     Returns
     -------
@@ -223,7 +249,7 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     if top is not None and names:
         raise StudioError("choose the proportions by top or by name, not both")
     if top is None and not names:
-        out = exaggerate_difference(p, mean, factor)
+        out = carry_parts(p, exaggerate_difference(p, mean, factor), parts)
         return Caricature(out, factor, "difference", names_all, z0, stats.z(out))
     chosen = None
     if names:
@@ -234,5 +260,5 @@ def caricature(points: np.ndarray, mean: np.ndarray, stats: ProportionStats, fac
     target, selected = proportion_targets(z0, factor, None if names else int(top), chosen)
     if modes is None:
         raise StudioError("the proportions caricature needs the model's modes")
-    out = exaggerate_proportions(p, stats, target, modes, selected)
+    out = carry_parts(p, exaggerate_proportions(p, stats, target, modes, selected), parts)
     return Caricature(out, factor, "proportions", tuple(np.array(names_all)[selected]), z0, stats.z(out), target)
