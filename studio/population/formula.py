@@ -56,6 +56,40 @@ class Formula:
         return float(out[0]) if single else np.array(out)
 
 
+class FormulaTable:
+    """Named formulas in file order, evaluated together (a base for the
+    measure and proportion tables: ``entries`` are items with a ``name`` and
+    a ``formula``)."""
+
+    @property
+    def entries(self) -> tuple:
+        raise NotImplementedError
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names, in order."""
+        return tuple(e.name for e in self.entries)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def evaluate(self, points: np.ndarray) -> np.ndarray:
+        """Every formula on feature-point sets.
+
+        Parameters
+        ----------
+        points : (84, 3) or (n, 84, 3) float
+
+        Returns
+        -------
+        (m,) or (n, m) float
+        """
+        p = np.asarray(points, dtype=np.float64)
+        batch = p if p.ndim == 3 else p[None]
+        out = np.stack([e.formula.evaluate(batch) for e in self.entries], axis=1)
+        return out if p.ndim == 3 else out[0]
+
+
 def parse_formula(text: str, index_of: Callable[[str], int], where: str,
                   names: dict[str, Callable[[np.ndarray], np.ndarray]] | None = None) -> Formula:
     """Parse a formula; ``index_of`` maps a point id or name to its row, ``names``

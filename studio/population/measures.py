@@ -13,7 +13,7 @@ from ..errors import DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..io.datafile import load_versioned_toml, require
 from ..paths import rules_dir
-from .formula import Formula, parse_formula
+from .formula import Formula, FormulaTable, parse_formula
 
 FILE_NAME = "measures.toml"
 _UNITS = ("mm", "ratio", "deg")
@@ -31,40 +31,20 @@ class Measure:
 
 
 @dataclass(frozen=True)
-class MeasureSet:
+class MeasureSet(FormulaTable):
     """The measures of ``rules/measures.toml`` in file order."""
 
     measures: tuple[Measure, ...]
 
     @property
-    def names(self) -> tuple[str, ...]:
-        """Measure names, in order."""
-        return tuple(m.name for m in self.measures)
-
-    def __len__(self) -> int:
-        return len(self.measures)
+    def entries(self) -> tuple[Measure, ...]:
+        return self.measures
 
     def __getitem__(self, name: str) -> Measure:
         for m in self.measures:
             if m.name == name:
                 return m
         raise DataFileError(f"unknown measure {name!r}")
-
-    def evaluate(self, points: np.ndarray) -> np.ndarray:
-        """All measures of feature-point sets.
-
-        Parameters
-        ----------
-        points : (84, 3) or (n, 84, 3) float
-
-        Returns
-        -------
-        (m,) or (n, m) float
-        """
-        p = np.asarray(points, dtype=np.float64)
-        batch = p if p.ndim == 3 else p[None]
-        out = np.stack([m.formula.evaluate(batch) for m in self.measures], axis=1)
-        return out if p.ndim == 3 else out[0]
 
 
 def parse_measures(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> MeasureSet:

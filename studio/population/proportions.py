@@ -14,7 +14,7 @@ from ..errors import DataFileError, StudioError
 from ..generic.feature_points import load_feature_points
 from ..io.datafile import load_versioned_toml, require
 from ..paths import rules_dir
-from .formula import Formula, parse_formula
+from .formula import Formula, FormulaTable, parse_formula
 from .measures import MeasureSet, load_measures
 
 FILE_NAME = "proportions.toml"
@@ -29,21 +29,18 @@ class Proportion:
 
 
 @dataclass(frozen=True)
-class ProportionSet:
+class ProportionSet(FormulaTable):
     """The proportions of ``rules/proportions.toml`` in file order."""
 
     proportions: tuple[Proportion, ...]
 
     @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(p.name for p in self.proportions)
+    def entries(self) -> tuple[Proportion, ...]:
+        return self.proportions
 
     @property
     def labels(self) -> tuple[str, ...]:
         return tuple(p.label for p in self.proportions)
-
-    def __len__(self) -> int:
-        return len(self.proportions)
 
     def index(self, name: str) -> int:
         """Position of a proportion by name (a clear error for unknown names)."""
@@ -51,13 +48,6 @@ class ProportionSet:
             return self.names.index(name)
         except ValueError:
             raise StudioError(f"unknown proportion {name!r}; known: {', '.join(self.names)}") from None
-
-    def evaluate(self, points: np.ndarray) -> np.ndarray:
-        """Proportions of feature-point sets: (84, 3) -> (P,), (n, 84, 3) -> (n, P)."""
-        p = np.asarray(points, dtype=np.float64)
-        batch = p if p.ndim == 3 else p[None]
-        out = np.stack([q.formula.evaluate(batch) for q in self.proportions], axis=1)
-        return out if p.ndim == 3 else out[0]
 
 
 def parse_proportions(doc: dict, measures: MeasureSet, where: str = FILE_NAME) -> ProportionSet:
