@@ -104,6 +104,13 @@ class Studio:
         return ProportionStats.of(load_proportions(), self.database.fdps)
 
     @cached_property
+    def _caricature_inputs(self) -> tuple[np.ndarray, tuple]:
+        """The model's modes in mm per SD, and each rigid part's feature points
+        with the skin points it follows (computed once, used by every caricature)."""
+        model = self.model
+        return model.components * model.sigma[:, None], tuple((p.fdp_rows, p.follow_rows) for p in self.parts)
+
+    @cached_property
     def calibrator(self) -> Calibrator:
         return Calibrator(self.mesh, self.feature_points)
 
@@ -359,9 +366,8 @@ class Studio:
         from .generators.caricature import caricature
 
         stats = self.proportion_stats
-        model = self.model
-        c = caricature(face.fdps, model.mean, stats, factor, top, proportions,
-                       model.components * model.sigma[:, None], tuple((p.fdp_rows, p.follow_rows) for p in self.parts))
+        modes, parts = self._caricature_inputs
+        c = caricature(face.fdps, self.model.mean, stats, factor, top, proportions, modes, parts)
         names = stats.proportions.names
         generator = {"name": "caricature", "factor": c.factor, "mode": c.mode,
                      "exaggerated": list(c.selected) if c.mode == "proportions" else "difference from the mean face",

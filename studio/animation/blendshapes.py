@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError
-from ..io.datafile import load_versioned_toml, require
+from ..io.datafile import load_versioned_toml, named_tables
 from ..paths import generic_face_dir
 
 FILE_NAME = "arkit_blendshapes.toml"
@@ -26,15 +26,8 @@ class ArkitShape:
 
 def parse_arkit_shapes(doc: dict, ict_names: tuple[str, ...], where: str = FILE_NAME) -> tuple[ArkitShape, ...]:
     """Validate the table against the ICT expression names."""
-    entries = doc.get("shape")
-    if not isinstance(entries, list) or not entries:
-        raise DataFileError(f"{where}: no [[shape]] tables")
     out, seen = [], set()
-    for k, e in enumerate(entries):
-        label = f"{where}: shape #{k + 1}"
-        if not isinstance(e, dict):
-            raise DataFileError(f"{label}: not a table")
-        name = require(e, "name", str, label)
+    for label, name, e in named_tables(doc, "shape", where):
         if name in seen:
             raise DataFileError(f"{label}: {name} is listed twice")
         seen.add(name)

@@ -15,9 +15,7 @@ from dataclasses import dataclass
 import streamlit as st
 
 
-from ..errors import StudioError
 from ..face import Face
-from ..face import check_name as check_name  # noqa: F401  (one rule for the CLI and the app)
 from ..io.fdp_file import fdp_bytes, parse_fdp_bytes
 from ..io.mesh_export import glb_bytes, obj_files, ply_bytes
 from ..render.materials import Appearance

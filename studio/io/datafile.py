@@ -104,3 +104,23 @@ def require(table: dict[str, Any], key: str, kind: type | tuple[type, ...], wher
     if not isinstance(value, kind):
         raise DataFileError(f"{where}: '{key}' has the wrong type")
     return value
+
+
+def named_tables(doc: dict[str, Any], key: str, where: str) -> list[tuple[str, str, dict[str, Any]]]:
+    """The ``[[key]]`` tables of a data file, each with its ``name``.
+
+    Returns
+    -------
+    list of (label, name, table)
+        ``label`` names the table in error messages ("FILE: key NAME").
+    """
+    entries = doc.get(key)
+    if not isinstance(entries, list) or not entries:
+        raise DataFileError(f"{where}: no [[{key}]] tables")
+    out = []
+    for k, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise DataFileError(f"{where}: {key} #{k + 1}: not a table")
+        name = require(entry, "name", str, f"{where}: {key} #{k + 1}")
+        out.append((f"{where}: {key} {name}", name, entry))
+    return out

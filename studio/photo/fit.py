@@ -388,7 +388,7 @@ def fit_views(model: LandmarkModel, views: list[FitView], iterations: int = PHOT
             a[:, n_id + k * n_ex: n_id + (k + 1) * n_ex] = a_ex
             rows_a.append(a * wrow[:, None])
             rows_b.append((x - t - c[:, None] * (mean @ p2.T)).reshape(-1) * wrow)
-        a, b = (np.concatenate(r) for r in (rows_a, rows_b)) if n_v > 1 else (rows_a[0], rows_b[0])
+        a, b = np.concatenate(rows_a), np.concatenate(rows_b)
         rhs = a.T @ b
         rhs[:n_id] += prior[:n_id] * centre
         sol, bound = _bounded_ridge(a.T @ a + np.diag(prior), rhs, lo, hi, bound)

@@ -7,11 +7,10 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import numpy as np
 
 from ..errors import DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
-from ..io.datafile import load_versioned_toml, require
+from ..io.datafile import load_versioned_toml, named_tables, require
 from ..paths import rules_dir
 from .formula import Formula, FormulaTable, parse_formula
 
@@ -49,16 +48,8 @@ class MeasureSet(FormulaTable):
 
 def parse_measures(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> MeasureSet:
     """Validate a parsed measures document."""
-    entries = doc.get("measure")
-    if not isinstance(entries, list) or not entries:
-        raise DataFileError(f"{where}: no [[measure]] tables")
     out, seen = [], set()
-    for k, entry in enumerate(entries):
-        label = f"{where}: measure #{k + 1}"
-        if not isinstance(entry, dict):
-            raise DataFileError(f"{label}: not a table")
-        name = require(entry, "name", str, label)
-        label = f"{where}: measure {name}"
+    for label, name, entry in named_tables(doc, "measure", where):
         if not name.isidentifier():
             raise DataFileError(f"{label}: the name must be a snake_case identifier")
         if name in seen:

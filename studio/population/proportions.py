@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import DataFileError, StudioError
 from ..generic.feature_points import load_feature_points
-from ..io.datafile import load_versioned_toml, require
+from ..io.datafile import load_versioned_toml, named_tables, require
 from ..paths import rules_dir
 from .formula import Formula, FormulaTable, parse_formula
 from .measures import MeasureSet, load_measures
@@ -52,18 +52,10 @@ class ProportionSet(FormulaTable):
 
 def parse_proportions(doc: dict, measures: MeasureSet, where: str = FILE_NAME) -> ProportionSet:
     """Validate a parsed proportions document against the measures."""
-    entries = doc.get("proportion")
-    if not isinstance(entries, list) or not entries:
-        raise DataFileError(f"{where}: no [[proportion]] tables")
     names = {m.name: m.formula.evaluate for m in measures.measures}
     fdps = load_feature_points()
     out, seen = [], set()
-    for k, entry in enumerate(entries):
-        label = f"{where}: proportion #{k + 1}"
-        if not isinstance(entry, dict):
-            raise DataFileError(f"{label}: not a table")
-        name = require(entry, "name", str, label)
-        label = f"{where}: proportion {name}"
+    for label, name, entry in named_tables(doc, "proportion", where):
         if not name.isidentifier() or name in seen or name in names:
             raise DataFileError(f"{label}: the name must be a new snake_case identifier")
         seen.add(name)

@@ -8,6 +8,7 @@ import hashlib
 import streamlit as st
 
 from ...errors import StudioError
+from ...face import check_name
 from .. import state
 from ..widgets import face_preview
 
@@ -42,7 +43,7 @@ def page() -> None:
         return
     st.markdown(f"**{face.name}** — {state.describe(face)} · Mahalanobis distance {face.mahalanobis:.2f}")
     try:
-        name = state.check_name(st.text_input("File name", face.name, key="exp_name", max_chars=64))
+        name = check_name(st.text_input("File name", face.name, key="exp_name", max_chars=64))
     except StudioError as exc:
         st.error(str(exc))
         name = None
