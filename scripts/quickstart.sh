@@ -8,7 +8,8 @@
 # EGL (software, no GPU needed) and Python's venv, then a virtual environment
 # .venv/ with the studio installed from this checkout. The test job also
 # installs Debian's Chromium, which the app's end-to-end tests drive (through
-# the playwright package; it never downloads a browser itself). Re-running is
+# the playwright package; it never downloads a browser itself), and Node.js
+# with the Khronos glTF validator, which checks the exported GLBs. Re-running is
 # cheap: what is already there is kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,6 +20,8 @@ case "$job" in run|test) ;; *) echo "usage: bash scripts/quickstart.sh [run|test
 packages=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libxrender1)
 if [ "$job" = test ]; then
   packages+=(chromium)
+  # Node.js runs the Khronos glTF validator on the exported GLBs
+  command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm)
 fi
 if ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
   packages+=(python3 python3-venv python3-pip)
@@ -53,6 +56,8 @@ fi
 
 # --- 3. the job --------------------------------------------------------------
 if [ "$job" = test ]; then
+  # the Khronos glTF validator (Apache-2.0, npm gltf-validator) into tools/node_modules/
+  npm install --prefix tools --no-audit --no-fund --silent
   exec .venv/bin/python -m pytest
 else
   .venv/bin/face-studio random --count 16 --seed 7 --out out/random

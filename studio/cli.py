@@ -108,6 +108,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
 
+    p = sub.add_parser("expression-mix", help="a face showing a weighted mix of the six basic expressions")
+    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
+    p.add_argument("weights", nargs="+", metavar="NAME=WEIGHT",
+                   help="joy, sadness, anger, fear, disgust or surprise = 0..1 (1: full intensity), e.g. joy=0.6")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--method", default="displacement", choices=("displacement", "muscles"),
+                   help="the mesh written: ICT scans transferred as displacements (default) or the muscle rig")
+    p.add_argument("--formats", type=_formats, default=("png", "glb"),
+                   help="comma list of png (neutral | displacement | muscles), obj, glb, ply (default png,glb)")
+    p.add_argument("--size", type=_positive_int, default=512, help="picture size per view (default 512)")
+
+    p = sub.add_parser("blendshapes", help="export a face with its 52 ARKit blendshapes and 14 visemes (GLB)")
+    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
+    p.add_argument("--out", required=True, help="output .glb (glTF 2.0, morph targets named as ARKit / viseme_NN)")
+
     p = sub.add_parser("calibrate", help="calibrate the generic face to an FDP file")
     p.add_argument("fdp_file", help="an FDP file (.fdp.json)")
     p.add_argument("--out", required=True, help="output folder")
@@ -248,6 +263,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
               f"{c.distinctiveness:.2f} SD, Mahalanobis {face.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
               f"{folds} flipped triangles; wrote {len(files)} files to {args.out}")
+    elif args.command == "expression-mix":
+        from .animation.jobs import write_expression_mix
+
+        files, weights = write_expression_mix(studio, args.face, args.weights, args.out, args.method, args.formats,
+                                              args.size)
+        mix = ", ".join(f"{k} {w:g}" for k, w in weights.items())
+        print(f"{args.method} mix ({mix}) of {args.face}: wrote {len(files)} files to {args.out}")
+    elif args.command == "blendshapes":
+        face = studio.load_face(args.face)
+        path, names = face.write_blendshapes(args.out)
+        print(f"wrote {path}: {len(names)} morph targets ({sum(not n.startswith('viseme_') for n in names)} ARKit, "
+              f"{sum(n.startswith('viseme_') for n in names)} visemes){', textured' if face.texture is not None else ''}")
     elif args.command == "calibrate":
         face = studio.load_face(args.fdp_file)
         files = face.save(Path(args.out), ("fdp",) + tuple(f for f in args.formats if f != "fdp"), args.size)

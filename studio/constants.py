@@ -197,3 +197,24 @@ CARICATURE_SD_PER_MODE = 10.0
 #: How firmly the proportions not being exaggerated keep their values,
 #: relative to the ones being changed.
 CARICATURE_OTHERS_WEIGHT = 0.3
+
+# --- expression transfer (studio/animation/expression_transfer.py) -----------
+#: The FAPU ratios known at the feature points spread over the skin with
+#: Gaussian weights of this SD (mm): about the spacing of the points, so a
+#: vertex takes the scale of the features around it.
+TRANSFER_SPREAD_MM = 12.0
+#: Weight, against one feature point at distance 0, of the face's overall
+#: scale (geometric mean of its ES, ENS, MNS and MW ratios): far from every
+#: feature point (neck, scalp) displacements take that scale.
+TRANSFER_GLOBAL_WEIGHT = 0.05
+#: Largest weight of one expression in a mix: beyond the scanned extreme
+#: (weight 1) the ICT shapes extrapolate into implausible faces.
+EXPRESSION_MAX_WEIGHT = 1.0
+#: Jaw opening (rad) of the ``tongueOut`` blendshape: the tongue cannot pass
+#: closed teeth, and ARKit captures show the jaw dropping as it comes out.
+TONGUE_JAW_OPEN = 0.12
+#: How far (mm) the ``tongueOut`` tongue tip reaches in front of the lips.
+TONGUE_OUT_PAST_LIPS_MM = 10.0
+#: The tongue's thrust fades from full to nothing over this height (mm),
+#: centred on the lower lip, so the floor of the mouth stays behind the chin.
+TONGUE_OUT_FADE_MM = 8.0

@@ -96,6 +96,70 @@ class Face:
         return FaceAnimator(self.vertices)
 
     @cached_property
+    def expression_transfer(self):
+        """The mean face's displacement fields scaled to this face (see
+        :mod:`~studio.animation.expression_transfer`), built once."""
+        from .animation.expression_transfer import ExpressionTransfer, fapu_ratios, scale_field
+
+        _, units, reference, rigid = self.studio._transfer_inputs
+        ratios, overall = fapu_ratios(self.fapu, reference, units, len(self.fdps))
+        field = scale_field(self.vertices, self.fdps, ratios, overall, rigid)
+        return ExpressionTransfer(field=field, rotation=self.calibration.rotation)
+
+    def expression_mix(self, weights, method: str = "displacement") -> np.ndarray:
+        """(V, 3) vertices of this face showing a mix of the basic expressions.
+
+        Parameters
+        ----------
+        weights : dict
+            Expression name (joy ... surprise) -> weight 0..1 (1 = full intensity).
+        method : {"displacement", "muscles"}
+            The ICT scans' displacements transferred to this face, or the
+            muscle rig driven by the same action units.
+        """
+        from .animation.expression_transfer import check_mix, compose, mix_vector
+
+        mix = mix_vector(check_mix(weights))
+        if method == "muscles":
+            return self.animator.expression_mix(mix)
+        if method != "displacement":
+            raise StudioError(f"method must be 'displacement' or 'muscles', not {method!r}")
+        scan_weights = self.studio._transfer_inputs[0]
+        return self.vertices + self.expression_transfer.apply(compose(scan_weights, mix, self.studio.mesh.expression_deltas))
+
+    def blendshapes(self) -> tuple[list[str], np.ndarray]:
+        """This face's 52 ARKit blendshapes and 14 visemes: names and (66, V, 3)
+        float32 offsets from :attr:`vertices` (mm); see :mod:`~studio.animation.blendshapes`."""
+        from .animation.blendshapes import face_blendshapes
+
+        mesh = self.studio.mesh
+        return face_blendshapes(self.expression_transfer, self.animator, mesh.expression_names,
+                                mesh.expression_deltas)
+
+    def write_blendshapes(self, path: str | Path) -> tuple[Path, list[str]]:
+        """Write the face with its blendshapes as glTF 2.0 morph targets (GLB,
+        metres; the photo texture too where there is one), atomically.
+
+        Returns
+        -------
+        path : Path
+        names : list of str
+            The morph targets, in the file's order.
+        """
+        from .animation.faps import viseme_phonemes
+        from .animation.gltf import blendshape_glb_bytes
+        from .io.atomic import write_bytes_atomic
+
+        path = Path(path)
+        if path.suffix.lower() != ".glb":
+            raise StudioError(f"blendshapes output {path.name}: use a .glb file")
+        names, fields = self.blendshapes()
+        visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
+        data = blendshape_glb_bytes(self.vertices, self.studio.mesh, names, fields, self.appearance, self.texture,
+                                    extras={"visemePhonemes": visemes, "face": self.name})
+        return write_bytes_atomic(path, data), names
+
+    @cached_property
     def fapu(self) -> FAPU:
         return compute_fapu(self.fdps, self.studio.feature_points)
 
@@ -157,7 +221,7 @@ class Face:
 
     def release(self) -> None:
         """Drop the cached head and pictures (long runs keep memory bounded)."""
-        for key in ("calibration", "_renders", "animator", "_textured_colors"):
+        for key in ("calibration", "_renders", "animator", "_textured_colors", "expression_transfer"):
             self.__dict__.pop(key, None)
 
     def save(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[Path]:

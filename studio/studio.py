@@ -111,6 +111,19 @@ class Studio:
         return model.components * model.sigma[:, None], tuple((p.fdp_rows, p.follow_rows) for p in self.parts)
 
     @cached_property
+    def _transfer_inputs(self) -> tuple:
+        """What every expression transfer needs: the expressions' ICT shape
+        weights (6, E), the FAPU of each point and axis, the mean face's FAPU,
+        the rigid parts' vertices (computed once)."""
+        from .animation.expression_transfer import axis_units, load_expression_scan_weights
+        from .animation.faps import load_faps
+        from .generic.fapu import compute_fapu
+
+        fdps = self.feature_points
+        return (load_expression_scan_weights(self.mesh.expression_names), axis_units(load_faps(), fdps.index),
+                compute_fapu(fdps.positions(self.mesh.vertices), fdps), tuple(p.vertices for p in self.parts))
+
+    @cached_property
     def calibrator(self) -> Calibrator:
         return Calibrator(self.mesh, self.feature_points)
 
@@ -128,10 +141,15 @@ class Studio:
                     appearance=appearance or Appearance())
 
     def load_face(self, path: str | Path) -> Face:
-        """A face from an FDP file."""
+        """A face from an FDP file; a photo face's skin texture is read from the
+        ``<stem>_skin.png`` saved beside it, when it is there."""
         doc = read_fdp_file(path)
         stem = Path(path).name.split(".")[0] or "face"
-        return self.face_from_fdps(doc.points, doc.generator, name=stem, appearance=doc.appearance)
+        face = self.face_from_fdps(doc.points, doc.generator, name=stem, appearance=doc.appearance)
+        skin = Path(path).with_name(f"{stem}_skin.png")
+        if "texture_from_photo" in doc.generator and skin.is_file():
+            face.texture = read_skin_texture(skin)
+        return face
 
     def random_faces(self, count: int, seed: int = 0, sigma: float = 3.0, start: int = 0) -> list[Face]:
         """Random faces ``start .. start + count - 1`` of a seed (each depends on (seed, index) only)."""
@@ -565,6 +583,18 @@ class Studio:
         box = tuple(int(round(c * 2 * size)) for c in (0.2, 0.24, 0.8, 0.84))  # brows to chin
         small = (np.asarray(Image.fromarray(f).crop(box).resize((size, size), Image.LANCZOS)) for f in frames)
         return [write_fap(out_dir / "demo_clip.fap", track), write_gif(out_dir / "demo_clip.gif", small, track.fps)]
+
+
+def read_skin_texture(path: str | Path) -> np.ndarray:
+    """(S, S, 3) uint8 skin texture from a PNG (square, 64 to 8192 pixels)."""
+    try:
+        with Image.open(path) as img:
+            if img.width != img.height or not 64 <= img.width <= 8192:
+                raise StudioError(f"{Path(path).name}: a skin texture must be square, 64 to 8192 pixels; "
+                                  f"got {img.width}x{img.height}")
+            return np.asarray(img.convert("RGB"))
+    except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as exc:
+        raise StudioError(f"{Path(path).name}: not a readable PNG skin texture ({exc})") from None
 
 
 def _number_or_error(name: str, text: str, expected: str) -> float:

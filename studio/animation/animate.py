@@ -44,6 +44,14 @@ class FaceAnimator:
         """(V, 3) vertices of the face showing an expression."""
         return self.rig.deform(self.expression_state(name, intensity))
 
+    def expression_mix(self, mix: np.ndarray) -> np.ndarray:
+        """(V, 3) vertices of a muscle-driven mix of the six basic expressions.
+
+        ``mix`` : (6,) float, the fraction of each one's full intensity (MPEG-4
+        order, see :func:`~studio.animation.expression_transfer.mix_vector`).
+        """
+        return self.rig.deform(self.faps.state(FapFrame.neutral(), mix=np.asarray(mix, dtype=np.float64)))
+
     def viseme(self, viseme, amount: float = 1.0) -> np.ndarray:
         """(V, 3) vertices of a viseme at a fraction (0..1) of its full shape.
 

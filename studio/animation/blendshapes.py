@@ -1,6 +1,13 @@
-"""A face's ARKit blendshapes (``generic_face/arkit_blendshapes.toml``): the
-ICT expression shapes mapped to Apple's 52 names. (Work in progress: the GLB
-export with the MPEG-4 visemes comes next.)"""
+"""A face's own blendshapes: Apple's 52 ARKit shapes and the 14 MPEG-4 visemes.
+
+The ARKit shapes are the ICT expression scans mapped by
+``generic_face/arkit_blendshapes.toml`` and transferred to the face as
+FAPU-scaled displacements (:mod:`.expression_transfer`); ``tongueOut``, which
+the scans lack, is the face's muscle rig pushing the tongue tip forward
+(FAP 45's actuator) out past the lips, the jaw dropped to let it out. The visemes are the
+rig's own mouth shapes (generic_face/visemes.toml). All are offsets from the
+face's neutral mesh, ready to be morph targets.
+"""
 
 from __future__ import annotations
 
@@ -10,12 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import TONGUE_JAW_OPEN, TONGUE_OUT_FADE_MM, TONGUE_OUT_PAST_LIPS_MM
 from ..errors import DataFileError
 from ..io.datafile import load_versioned_toml, named_tables
 from ..paths import generic_face_dir
 
 FILE_NAME = "arkit_blendshapes.toml"
 ARKIT_COUNT = 52
+#: The rig's actuator that makes ``tongueOut`` (FAP 45, thrust_tongue_tip).
+TONGUE_ACTUATOR = "tongue_tip_forward"
 
 
 @dataclass(frozen=True)
@@ -72,3 +82,72 @@ def arkit_deltas(expression_names: tuple[str, ...], expression_deltas: np.ndarra
     have = [s for s in shapes if s.ict]
     deltas = np.stack([expression_deltas[[index[x] for x in s.ict]].sum(axis=0) for s in have]).astype(np.float32)
     return tuple(s.name for s in have), deltas
+
+
+def tongue_out(animator) -> np.ndarray:
+    """(V, 3) ``tongueOut`` offsets (mm): the tongue tip thrust forward until it
+    is :data:`~studio.constants.TONGUE_OUT_PAST_LIPS_MM` in front of the lips,
+    the jaw dropped by :data:`~studio.constants.TONGUE_JAW_OPEN` to let it pass.
+
+    The rig's actuators are linear, so the thrust actuator is scaled past its
+    speech range (which keeps the tip behind the teeth) to reach out.
+    """
+    rig = animator.rig
+    names = rig.muscle_names
+    if TONGUE_ACTUATOR not in names:
+        raise DataFileError(f"the rig has no {TONGUE_ACTUATOR} actuator (generic_face/actuators.toml)")
+    k = names.index(TONGUE_ACTUATOR)
+    st = rig.neutral()
+    st.jaw_open = TONGUE_JAW_OPEN
+    opened = rig.deform(st)  # the jaw is a joint; the thrust is linear on top of it
+    fdps = rig.fdps
+    lips = fdps.selector[[fdps.index("8.1"), fdps.index("8.2")]]
+    lip_z = float((lips @ opened)[:, 2].max())
+    # the tip: the vertex the actuator carries forward most
+    forward = rig.basis[k][:, 2].astype(np.float64)
+    j = int(np.argmax(forward))
+    if forward[j] <= 0:
+        raise DataFileError(f"{TONGUE_ACTUATOR} does not move the tongue forward")
+    c = max(lip_z + TONGUE_OUT_PAST_LIPS_MM - opened[j, 2], 0.0) / forward[j]
+    # Only what lies above the lower lip comes out between the lips: the
+    # thrust fades out below it (else the floor of the mouth would pass
+    # through the chin).
+    lower_lip_y = float((fdps.selector[fdps.index("8.2")] @ opened)[0, 1])
+    fade = np.clip((opened[:, 1] - lower_lip_y + 0.5 * TONGUE_OUT_FADE_MM) / TONGUE_OUT_FADE_MM, 0.0, 1.0)
+    return opened - rig.rest + c * fade[:, None] * rig.basis[k].astype(np.float64)
+
+
+def face_blendshapes(transfer, animator, scan_names: tuple[str, ...], scan_deltas: np.ndarray,
+                     shapes: tuple[ArkitShape, ...] | None = None) -> tuple[list[str], np.ndarray]:
+    """A face's 52 ARKit shapes and 14 visemes as offsets from its neutral mesh.
+
+    Parameters
+    ----------
+    transfer : ExpressionTransfer
+        The face's FAPU scaling of the mean face's displacements.
+    animator : FaceAnimator
+        The face's rig (``tongueOut`` and the visemes).
+    scan_names : tuple of str
+    scan_deltas : (E, V, 3) float
+        The ICT expression shapes at weight 1 (mm, model frame).
+
+    Returns
+    -------
+    names : list of str
+        ARKit names in Apple's order, then ``viseme_01`` ... ``viseme_14``.
+    fields : (66, V, 3) float32
+    """
+    from .faps import load_visemes
+
+    shapes = shapes or load_arkit_shapes()
+    have, deltas = arkit_deltas(scan_names, scan_deltas, shapes)
+    scanned = dict(zip(have, transfer.apply(deltas).astype(np.float32)))
+    names, fields = [], []
+    for s in shapes:
+        names.append(s.name)
+        fields.append(scanned[s.name] if s.ict else tongue_out(animator).astype(np.float32))
+    rest = animator.rig.rest
+    for number in sorted(load_visemes()):
+        names.append(f"viseme_{number:02d}")
+        fields.append((animator.viseme(number) - rest).astype(np.float32))
+    return names, np.stack(fields)

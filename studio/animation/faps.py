@@ -103,6 +103,11 @@ def load_visemes() -> dict[int, np.ndarray]:
     return {n: values for n, (_, values) in _viseme_table().items()}
 
 
+def viseme_phonemes() -> dict[int, tuple[str, ...]]:
+    """Viseme number (1-14) -> its phonemes (MPEG-4's symbols)."""
+    return {n: phonemes for n, (phonemes, _) in _viseme_table().items()}
+
+
 def viseme_number(name) -> int:
     """1-14 for a viseme given by number or by one of its phonemes (MPEG-4's
     symbols, case-sensitive: "p", "A:", "tS", ...)."""
@@ -328,8 +333,13 @@ class FapAnimator:
             self._expr[number] = (np.clip(c, self.lo, self.hi), joints)
         return self._expr[number]
 
-    def state(self, frame: FapFrame) -> RigState:
-        """The rig state of a (validated) FAP frame."""
+    def state(self, frame: FapFrame, mix: np.ndarray | None = None) -> RigState:
+        """The rig state of a (validated) FAP frame.
+
+        ``mix`` : (6,) float, optional
+            Fractions of the six expressions' full intensity to use instead of
+            the frame's FAP 2 (which blends at most two).
+        """
         v = np.array(frame.values, dtype=np.float64)
         s1, s2, blend = frame.viseme
         if s1 or s2:
@@ -339,12 +349,15 @@ class FapAnimator:
         c0 = np.zeros(len(self.rig.muscles))
         joints = {}
         e1, i1, e2, i2 = frame.expression
-        for e, i in ((e1, i1), (e2, i2)):
-            if e and i:
-                c, jv = self.expression_preset(e)
-                c0 += (i / 63.0) * c
-                for name, value in jv.items():
-                    joints[name] = joints.get(name, 0.0) + (i / 63.0) * value
+        if mix is None:
+            pairs = [(e, i / 63.0) for e, i in ((e1, i1), (e2, i2)) if e and i]
+        else:
+            pairs = [(k + 1, float(t)) for k, t in enumerate(mix) if t]
+        for e, t in pairs:
+            c, jv = self.expression_preset(e)
+            c0 += t * c
+            for name, value in jv.items():
+                joints[name] = joints.get(name, 0.0) + t * value
         c0 = np.clip(c0, self.lo, self.hi)
         u = self.unit_mm
         # joints: the FAPs' own, on top of the expression's

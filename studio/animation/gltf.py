@@ -1,10 +1,11 @@
-"""Animated glTF 2.0 (GLB): the face with morph targets and a weights animation.
+"""glTF 2.0 (GLB) with morph targets: animated clips and blendshape rigs.
 
 The rig's muscle deformation is linear, so each actuator is one morph target
 and a frame's muscle activations are exactly its target weights. The joints
 are not linear: the jaw, the eyelids and the eyes are sampled at a few
 values each and blended piecewise-linearly (exact at the samples). Head
-rotation animates the head node. Targets are stored sparse (only the
+rotation animates the head node. A blendshape rig is the neutral face with
+named targets and no animation. Targets are stored sparse (only the
 vertices they move), in metres like every glTF.
 """
 
@@ -18,7 +19,7 @@ from typing import Iterable
 import numpy as np
 
 from ..io.atomic import write_bytes_atomic
-from ..io.mesh_export import GLB_SCALE, vertex_colors
+from ..io.mesh_export import GLB_SCALE, TEXTURED_MATERIAL, png_bytes, vertex_colors
 from ..render.materials import load_materials, srgb_to_linear
 from .rig import RigState
 
@@ -62,6 +63,14 @@ class _Builder:
             acc["max"] = np.atleast_1d(data.max(axis=0)).tolist()
         self.accessors.append(acc)
         return len(self.accessors) - 1
+
+    def add_bytes(self, data: bytes) -> int:
+        """A buffer view of raw bytes (an image): its index."""
+        while len(self.blob) % 4:
+            self.blob.append(0)
+        self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(data)})
+        self.blob += data
+        return len(self.views) - 1
 
     def sparse_target(self, delta: np.ndarray) -> int:
         """A VEC3 accessor of zeros with the non-zero rows stored sparse."""
@@ -142,13 +151,87 @@ def _quat(state: RigState) -> np.ndarray:
     return rot.as_quat()
 
 
+def _primitives(b: _Builder, rest: np.ndarray, mesh, fields: np.ndarray, appearance=None,
+                texture: np.ndarray | None = None, origin: np.ndarray | None = None) -> tuple[list, list, dict]:
+    """One primitive per ICT material, with the morph targets.
+
+    Parameters
+    ----------
+    rest : (V, 3) float
+        The neutral face (mm).
+    fields : (K, V, 3) float
+        Morph-target displacements (mm).
+    texture : (S, S, 3) uint8, optional
+        The face skin's colour map (a photo face).
+    origin : (3,) float, optional
+        Subtracted from the positions (m): the head node's pivot.
+
+    Returns
+    -------
+    primitives, materials : list of dict
+    extra : dict
+        The document's images, textures and samplers (empty without a texture).
+    """
+    styles, _ = load_materials()
+    colors = vertex_colors(mesh, appearance)
+    origin = np.zeros(3) if origin is None else origin
+    gl_materials, primitives, extra = [], [], {}
+    tris, tmat, uv_tris = mesh.triangles, mesh.triangle_material, mesh.triangle_uvs
+    for k, name in enumerate(mesh.materials):
+        sel = tmat == k
+        if not sel.any():
+            continue
+        style = styles.get(name)
+        textured = texture is not None and name == TEXTURED_MATERIAL
+        if textured:  # a glTF vertex has one uv: split the vertices on uv seams
+            pairs = np.stack([tris[sel].ravel(), uv_tris[sel].ravel()], axis=1)
+            uniq, local = np.unique(pairs, axis=0, return_inverse=True)
+            used, uv_rows = uniq[:, 0], uniq[:, 1]
+        else:
+            used, local = np.unique(tris[sel], return_inverse=True)
+        pos = (rest[used] * GLB_SCALE - origin).astype(np.float32)
+        attrs = {"POSITION": b.add(pos, "VEC3", _FLOAT, 34962, minmax=True)}
+        alpha = style.alpha if style else 1.0
+        material = {"name": name, "pbrMetallicRoughness": {
+            "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
+            "roughnessFactor": style.roughness if style else 0.5},
+            "alphaMode": "BLEND" if alpha < 1 else "OPAQUE", "doubleSided": alpha < 1}
+        if textured:
+            uv = mesh.uvs[uv_rows].astype(np.float32)
+            uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
+            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", _FLOAT, 34962)
+            extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
+                     "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
+                     "textures": [{"sampler": 0, "source": 0}]}
+            material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0, "texCoord": 0}
+        else:
+            # the painted colours (eyes, brows, mouth) as linear COLOR_0 over a white base
+            rgba = np.c_[srgb_to_linear(colors[used]), np.full(len(used), alpha)].astype(np.float32)
+            attrs["COLOR_0"] = b.add(rgba, "VEC4", _FLOAT, 34962)
+        idx = b.add(local.astype(np.uint32).reshape(-1), "SCALAR", _UINT, 34963)
+        targets = [{"POSITION": b.sparse_target((fields[j][used] * GLB_SCALE).astype(np.float32))}
+                   for j in range(len(fields))]
+        gl_materials.append(material)
+        primitives.append({"attributes": attrs, "indices": idx, "material": len(gl_materials) - 1,
+                           "targets": targets})
+    return primitives, gl_materials, extra
+
+
+def _glb(doc: dict, b: _Builder) -> bytes:
+    """The binary container of a document and its buffer."""
+    while len(b.blob) % 4:
+        b.blob.append(0)
+    doc.update(accessors=b.accessors, bufferViews=b.views, buffers=[{"byteLength": len(b.blob)}])
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * ((4 - len(js) % 4) % 4)
+    total = 12 + 8 + len(js) + 8 + len(b.blob)
+    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
+            + struct.pack("<II", len(b.blob), 0x004E4942) + bytes(b.blob))
+
+
 def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appearance=None) -> bytes:
     """The GLB of a face animated through a sequence of rig states."""
     rig = animator.rig
-    mesh = rig.mesh
-    rest = rig.rest
-    styles, _ = load_materials()
-    colors = vertex_colors(mesh, appearance)
     names, fields = target_fields(animator)
     weights, quats = [], []
     for st in states:
@@ -158,30 +241,8 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appeara
     quats = np.array(quats, dtype=np.float32)
     times = (np.arange(len(weights)) / float(fps)).astype(np.float32)
     b = _Builder()
-    gl_materials, primitives = [], []
-    tris, tmat = mesh.triangles, mesh.triangle_material
     pivot = rig.head_pivot * GLB_SCALE
-    for k, name in enumerate(mesh.materials):
-        sel = tmat == k
-        if not sel.any():
-            continue
-        style = styles.get(name)
-        used, local = np.unique(tris[sel], return_inverse=True)
-        pos = ((rest[used]) * GLB_SCALE - pivot).astype(np.float32)
-        attrs = {"POSITION": b.add(pos, "VEC3", _FLOAT, 34962, minmax=True)}
-        # the painted colours (eyes, brows, mouth) as linear COLOR_0 over a white base
-        alpha = style.alpha if style else 1.0
-        rgba = np.c_[srgb_to_linear(colors[used]), np.full(len(used), alpha)].astype(np.float32)
-        attrs["COLOR_0"] = b.add(rgba, "VEC4", _FLOAT, 34962)
-        idx = b.add(local.astype(np.uint32).reshape(-1), "SCALAR", _UINT, 34963)
-        targets = [{"POSITION": b.sparse_target((fields[j][used] * GLB_SCALE).astype(np.float32))}
-                   for j in range(len(names))]
-        gl_materials.append({"name": name, "pbrMetallicRoughness": {
-            "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
-            "roughnessFactor": style.roughness if style else 0.5},
-            "alphaMode": "BLEND" if alpha < 1 else "OPAQUE", "doubleSided": alpha < 1})
-        primitives.append({"attributes": attrs, "indices": idx, "material": len(gl_materials) - 1,
-                           "targets": targets})
+    primitives, gl_materials, _ = _primitives(b, rig.rest, rig.mesh, fields, appearance, origin=pivot)
     t_acc = b.add(times, "SCALAR", _FLOAT, minmax=True)
     w_acc = b.add(weights.reshape(-1), "SCALAR", _FLOAT)
     q_acc = b.add(quats, "VEC4", _FLOAT)
@@ -198,18 +259,37 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appeara
             {"input": t_acc, "output": q_acc, "interpolation": "LINEAR"}],
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}},
                          {"sampler": 1, "target": {"node": 0, "path": "rotation"}}]}],
-        "accessors": b.accessors,
-        "bufferViews": b.views,
-        "buffers": [{"byteLength": len(b.blob)}],
     }
-    while len(b.blob) % 4:
-        b.blob.append(0)
-    doc["buffers"][0]["byteLength"] = len(b.blob)
-    js = json.dumps(doc, separators=(",", ":")).encode()
-    js += b" " * ((4 - len(js) % 4) % 4)
-    total = 12 + 8 + len(js) + 8 + len(b.blob)
-    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(b.blob), 0x004E4942) + bytes(b.blob))
+    return _glb(doc, b)
+
+
+def blendshape_glb_bytes(rest: np.ndarray, mesh, names: list[str], fields: np.ndarray, appearance=None,
+                         texture: np.ndarray | None = None, extras: dict | None = None) -> bytes:
+    """A face with named morph targets and no animation (a blendshape rig).
+
+    Parameters
+    ----------
+    rest : (V, 3) float
+        The neutral face (mm).
+    names : list of str
+        Target names (``mesh.extras.targetNames``, the convention Blender,
+        three.js and Unity read).
+    fields : (K, V, 3) float
+        Their displacements (mm).
+    """
+    b = _Builder()
+    primitives, gl_materials, extra = _primitives(b, rest, mesh, fields, appearance, texture)
+    doc = {
+        "asset": {"version": "2.0", "generator": "Face Studio"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"name": "head", "mesh": 0}],
+        "meshes": [{"name": "face", "primitives": primitives, "weights": [0.0] * len(names),
+                    "extras": {"targetNames": list(names), **(extras or {})}}],
+        "materials": gl_materials,
+        **extra,
+    }
+    return _glb(doc, b)
 
 
 def write_animated_glb(path: str | Path, animator, states: Iterable[RigState], fps: float, appearance=None) -> Path:

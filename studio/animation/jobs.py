@@ -103,3 +103,66 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
         if bar is not None:
             bar.close()
     return out, count
+
+
+#: What ``face-studio expression-mix`` can write.
+MIX_FORMATS = ("png", "obj", "glb", "ply")
+
+
+def mix_label(weights: dict[str, float]) -> str:
+    """A file-name label of a mix: ``joy60_surprise30``."""
+    return "_".join(f"{name}{round(100 * w)}" for name, w in weights.items()) or "neutral"
+
+
+def mix_sheet(face, weights: dict[str, float], size: int = 512) -> Image.Image:
+    """Neutral, the displacement mix and the muscle-driven mix of one face, side by side."""
+    from ..render.pictures import contact_sheet
+
+    shapes = [face.vertices, face.expression_mix(weights, "displacement"), face.expression_mix(weights, "muscles")]
+    images = [Image.fromarray(face.render_vertices(v, "front", size)) for v in shapes]
+    text = ", ".join(f"{k} {w:.2f}" for k, w in weights.items())
+    return contact_sheet(images, ["neutral", "ICT scans as displacements", "muscles, same action units"],
+                         columns=3, title=f"{face.name}: {text}")
+
+
+def write_expression_mix(studio, face_path, items, out, method: str = "displacement",
+                         formats=("png", "glb"), size: int = 512) -> tuple[list[Path], dict[str, float]]:
+    """A face showing a mix of the basic expressions, written into the folder ``out``.
+
+    ``items`` are ``name=weight`` words. Files: ``<face>_<mix>.png`` (neutral,
+    displacement and muscle versions side by side) and the chosen method's
+    mesh as ``<face>_<mix>.obj`` / ``.glb`` / ``.ply``. Everything is checked
+    before anything is written; the folder appears whole or not at all.
+    """
+    from ..animation.expression_transfer import parse_mix
+    from ..io.atomic import atomic_dir
+    from ..io.mesh_export import write_glb, write_obj, write_ply
+
+    weights = parse_mix(items)
+    if method not in ("displacement", "muscles"):
+        raise StudioError(f"method must be 'displacement' or 'muscles', not {method!r}")
+    formats = tuple(dict.fromkeys(formats))
+    bad = [f for f in formats if f not in MIX_FORMATS]
+    if bad or not formats:
+        raise StudioError(f"formats must be chosen from {', '.join(MIX_FORMATS)}; got {', '.join(bad) or 'none'}")
+    if not isinstance(size, int) or not 64 <= size <= 2048:
+        raise StudioError("size must be a whole number of pixels from 64 to 2048")
+    face = studio.load_face(face_path)
+    stem = f"{face.name}_{mix_label(weights)}"
+    vertices = face.expression_mix(weights, method)
+    written = []
+    with atomic_dir(Path(out)) as stage:
+        if "png" in formats:
+            with atomic_path(stage / f"{stem}.png") as tmp:
+                mix_sheet(face, weights, size).save(tmp, format="PNG")
+            written.append(f"{stem}.png")
+        if "obj" in formats:
+            write_obj(stage / f"{stem}.obj", vertices, studio.mesh, face.appearance, face.texture)
+            written += [f"{stem}.obj", f"{stem}.mtl"] + ([f"{stem}_skin.png"] if face.texture is not None else [])
+        if "glb" in formats:
+            write_glb(stage / f"{stem}.glb", vertices, studio.mesh, face.appearance, face.texture)
+            written.append(f"{stem}.glb")
+        if "ply" in formats:
+            write_ply(stage / f"{stem}.ply", vertices, studio.mesh, face.appearance)
+            written.append(f"{stem}.ply")
+    return [Path(out) / w for w in written], weights
