@@ -148,11 +148,12 @@ class Face:
         """
         from .animation.faps import viseme_phonemes
         from .animation.gltf import blendshape_glb_bytes
-        from .io.atomic import write_bytes_atomic
+        from .io.atomic import prepare_output_dir, write_bytes_atomic
 
         path = Path(path)
         if path.suffix.lower() != ".glb":
             raise StudioError(f"blendshapes output {path.name}: use a .glb file")
+        prepare_output_dir(path.parent)
         names, fields = self.blendshapes()
         visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
         data = blendshape_glb_bytes(self.vertices, self.studio.mesh, names, fields, self.appearance, self.texture,
