@@ -487,6 +487,13 @@ class Studio:
         files.append(model.save(Path(out) / "fdp_model.npz"))
         return files
 
+    @staticmethod
+    def _portrait(face: Face, vertices: np.ndarray, size: int) -> Image.Image:
+        """A face close-up for the sheets: (size, 1.15 size)."""
+        full = Image.fromarray(face.render_vertices(vertices, "front", 2 * size))
+        return (full.crop((size // 4, size // 5, 2 * size - size // 4, 2 * size - size // 5 - size // 10))
+                .resize((size, int(size * 1.15)), Image.LANCZOS))
+
     def expression_sheet(self, faces: list[Face], size: int = 320) -> Image.Image:
         """The six basic expressions (full intensity) on each face, one row per face."""
         from .animation.faps import EXPRESSIONS
@@ -497,12 +504,43 @@ class Studio:
             animator = face.animator
             for name in ("neutral",) + EXPRESSIONS:
                 v = face.vertices if name == "neutral" else animator.expression(name, 63)
-                images.append(Image.fromarray(self.renderer.render(v, "front", 2 * size).color)
-                              .crop((size // 4, size // 5, 2 * size - size // 4, 2 * size - size // 5 - size // 10))
-                              .resize((size, int(size * 1.15))))
+                images.append(self._portrait(face, v, size))
                 captions.append(f"{name} ({face.name})")
         return contact_sheet(images, captions, columns=7,
                              title="The six MPEG-4 basic expressions (FAP 2, intensity 63) on three random faces")
+
+    def expression_transfer_sheet(self, faces: list[Face], size: int = 240) -> Image.Image:
+        """Each face: the six expressions as the ICT scans' displacements
+        transferred to it (first row) and driven by its muscles (second row)."""
+        from .animation.faps import EXPRESSIONS
+        from .render.pictures import contact_sheet
+
+        images, captions = [], []
+        for face in faces:
+            for method in ("displacement", "muscles"):
+                images.append(self._portrait(face, face.vertices, size))
+                captions.append(f"{face.name} neutral")
+                for name in EXPRESSIONS:
+                    images.append(self._portrait(face, face.expression_mix({name: 1.0}, method), size))
+                    captions.append(f"{name}, {'scans' if method == 'displacement' else 'muscles'}")
+        return contact_sheet(images, captions, columns=7,
+                             title="Expression transfer: the ICT scans as FAPU-scaled displacements (odd rows) "
+                                   "beside the muscle rig driven by the same action units (even rows)")
+
+    def caricature_sheet(self, faces: list[Face], factors=(0.5, 1.0, 1.5, 2.0), size: int = 280) -> Image.Image:
+        """Each face at several exaggeration factors (difference from the mean),
+        captioned with its distinctiveness (proportion z-scores, SD)."""
+        from .render.pictures import contact_sheet
+
+        images, captions = [], []
+        for face in faces:
+            for f in factors:
+                made, c = self.caricature(face, f)
+                images.append(self._portrait(made, made.vertices, size))
+                captions.append(f"{face.name} x{f:g}: {c.distinctiveness:.1f} SD, D={made.mahalanobis:.1f}")
+        return contact_sheet(images, captions, columns=len(factors),
+                             title="Caricatures: the difference from the mean face x0.5 (anti-caricature), "
+                                   "x1, x1.5, x2")
 
     def viseme_sheet(self, face: Face, size: int = 256) -> Image.Image:
         """Jaw opening steps and the 14 MPEG-4 visemes on one face (lower face close-ups)."""
@@ -547,7 +585,8 @@ class Studio:
 
     def write_gallery(self, out: str | Path, seed: int = 2026, count: int = 16) -> list[Path]:
         """Regenerate the gallery: a contact sheet of random faces, the feature-point
-        annotation picture, the measure distributions plot."""
+        annotation picture, the measure distributions plot, the expression,
+        viseme, identikit, caricature and expression-transfer sheets and the demo clip."""
         from .render.pictures import contact_sheet, feature_point_sheet
         from .render.plots import measure_distributions
 
@@ -562,7 +601,9 @@ class Studio:
                             ("measure_distributions.png", measure_distributions(self.database)),
                             ("expressions.png", self.expression_sheet(faces[:3])),
                             ("visemes.png", self.viseme_sheet(faces[3])),
-                            ("identikit_shapes.png", self.identikit_shape_sheet())):
+                            ("identikit_shapes.png", self.identikit_shape_sheet()),
+                            ("caricatures.png", self.caricature_sheet(faces[5:9])),
+                            ("expression_transfer.png", self.expression_transfer_sheet(faces[5:9]))):
             with atomic_path(out_dir / name) as tmp:
                 image.save(tmp, format="PNG")
             files.append(out_dir / name)
