@@ -171,8 +171,8 @@ def test_gallery(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "gallery", "--out", str(tmp_path / "g"))
     assert code == 0
     assert sorted(p.name for p in (tmp_path / "g").iterdir()) == [
-        "demo_clip.fap", "demo_clip.gif", "expressions.png", "feature_points.png", "identikit_shapes.png",
-        "measure_distributions.png", "random_faces.png", "visemes.png"]
+        "caricatures.png", "demo_clip.fap", "demo_clip.gif", "expression_transfer.png", "expressions.png",
+        "feature_points.png", "identikit_shapes.png", "measure_distributions.png", "random_faces.png", "visemes.png"]
 
 
 def test_console_script_runs_in_a_fresh_process(tmp_path):
