@@ -8,12 +8,12 @@ rerun in a thread of its own, and an OpenGL context must stay on one thread.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import zipfile
 from dataclasses import dataclass
 
 import streamlit as st
-
 
 from ..face import Face
 from ..io.fdp_file import fdp_bytes, parse_fdp_bytes
@@ -63,6 +63,16 @@ def set_current(face: Face) -> None:
     st.session_state[CURRENT] = face
 
 
+def fingerprint(face: Face) -> str:
+    """What a face's mesh, pictures and files depend on, as a cache key (Streamlit
+    does not hash a face object: cached functions take it as ``_face`` beside this)."""
+    h = hashlib.sha256(face.fdps.tobytes())
+    h.update(repr((face.appearance, sorted(map(str, face.generator.items())))).encode())
+    if face.texture is not None:
+        h.update(face.texture.tobytes())
+    return h.hexdigest()
+
+
 def describe(face: Face) -> str:
     """One line on where a face came from."""
     g = face.generator
@@ -71,13 +81,14 @@ def describe(face: Face) -> str:
         return f"random face {g.get('index')} of seed {g.get('seed')} (±{g.get('sigma'):g} SD)"
     if kind == "photo":
         return f"photo face from {g.get('photo')} ({g.get('landmarks')} landmarks)"
+    if kind == "caricature":
+        how = "difference from the mean" if g.get("mode") == "difference" else "proportions"
+        return f"caricature ×{g.get('factor'):g} ({how}) of {g.get('source', {}).get('name')}"
     if kind == "identikit":
         n = len(g.get("requests", {}).get("values", {})) + len(g.get("requests", {}).get("categories", {}))
         unmet = len(g.get("unmet", []))
         return f"identikit face from {n} request(s)" + (f", {unmet} unmet" if unmet else "")
     return f"{kind} face"
-
-
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,6 @@ load a face from an FDP file."""
 
 from __future__ import annotations
 
-import hashlib
-
 import streamlit as st
 
 from ...errors import StudioError
@@ -16,13 +14,6 @@ from ..widgets import face_preview
 @st.cache_resource(max_entries=32, show_spinner="Writing the files…")
 def _files(_face, fingerprint: str, name: str) -> state.Downloads:
     return state.downloads(_face, name)
-
-
-def _fingerprint(face) -> str:
-    """What the files depend on (the face object itself is not hashed by Streamlit)."""
-    h = hashlib.sha256(face.fdps.tobytes())
-    h.update(repr((face.appearance, sorted(map(str, face.generator.items())))).encode())
-    return h.hexdigest()
 
 
 def page() -> None:
@@ -48,7 +39,7 @@ def page() -> None:
         st.error(str(exc))
         name = None
     cols = st.columns(5)
-    files = _files(face, _fingerprint(face), name) if name else None
+    files = _files(face, state.fingerprint(face), name) if name else None
     for col, (label, data, file_name, mime) in zip(cols, () if files is None else (
             ("FDP file", files.fdp, f"{name}.fdp.json", "application/json"),
             ("OBJ + MTL (zip)", files.obj_zip, f"{name}_obj.zip", "application/zip"),
