@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from . import export, identikit, photo, random_faces
+from . import caricature, export, expression, identikit, photo, random_faces
 
 
 @dataclass(frozen=True)
@@ -32,5 +32,7 @@ PAGES: tuple[PageSpec, ...] = (
     PageSpec("Random", "random", ":material/casino:", random_faces.page),
     PageSpec("Identikit", "identikit", ":material/tune:", identikit.page),
     PageSpec("Photo", "photo", ":material/photo_camera:", photo.page),
+    PageSpec("Caricature", "caricature", ":material/draw:", caricature.page),
+    PageSpec("Expression", "expression", ":material/mood:", expression.page),
     PageSpec("Export", "export", ":material/download:", export.page),
 )
