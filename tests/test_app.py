@@ -6,6 +6,7 @@ The real-browser test is ``test_app_browser.py``.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import zipfile
 
@@ -266,3 +267,157 @@ def test_landmark_editor_payload_and_checks(rng):
     for value, message in cases:
         with pytest.raises(StudioError, match=message):
             edited_landmarks(value, (1200, 1500))
+
+
+def _with_a_face(page: str) -> AppTest:
+    """The page, after the Random page made its first face the current one."""
+    at = page_test("random")
+    at.session_state["test_page"] = page
+    return at.run()
+
+
+def _picture(at: AppTest, caption: str) -> str:
+    """The address of the picture whose caption starts with ``caption`` (content-addressed)."""
+    found = [img.value[0] for img in at.image if img.captions[0].startswith(caption)]
+    assert len(found) == 1, [img.captions for img in at.image]
+    return found[0]
+
+
+@pytest.mark.parametrize("name", ["caricature", "expression"])
+def test_face_pages_without_a_face_say_how_to_make_one(name):
+    at = page_test(name)
+    assert not at.exception and "No face yet" in at.info[0].value
+    assert not at.image
+
+
+def test_caricature_page_factor_and_modes(studio):
+    at = _with_a_face("caricature")
+    assert not at.exception and not at.error
+    source = current(at)
+    stats = studio.proportion_stats
+    z = stats.z(source.fdps)
+    table = at.dataframe[0].value
+    # every proportion, most distinctive first, in population SD
+    assert list(table["name"]) == [stats.proportions.names[k] for k in np.argsort(-np.abs(z), kind="stable")]
+    assert table["proportion"].iloc[0] == stats.proportions.labels[int(np.argmax(np.abs(z)))]
+    np.testing.assert_allclose(table["z (SD)"], np.round(z[np.argsort(-np.abs(z), kind="stable")], 2))
+    assert table["exaggerated"].all()  # the default mode: the whole difference from the mean
+    before, after = _picture(at, "before"), _picture(at, "after: ×1.5")
+    assert before != after
+    metrics = {m.label: m.value for m in at.metric}
+    d0, d1 = map(float, metrics["Distinctiveness (SD)"].split(" → "))
+    assert d0 == pytest.approx(np.linalg.norm(z), abs=0.01) and d1 > d0 * 1.3
+    m0, m1 = map(float, metrics["Mahalanobis distance"].split(" → "))
+    assert m0 == pytest.approx(source.mahalanobis, abs=0.01) and m1 == pytest.approx(1.5 * m0, rel=0.05)
+    assert metrics["Flipped triangles"] == "0"
+
+    at.slider(key="car_factor").set_value(0.5).run()  # an anti-caricature
+    assert _picture(at, "before") == before and _picture(at, "after: ×0.5") != after
+    d0b, d1b = map(float, {m.label: m.value for m in at.metric}["Distinctiveness (SD)"].split(" → "))
+    assert d0b == d0 and d1b < d0
+
+    at.slider(key="car_factor").set_value(2.0).run()
+    at.radio(key="car_mode").set_value("most distinctive proportions (top k)").run()
+    at.number_input(key="car_top").set_value(2).run()
+    table = at.dataframe[0].value
+    assert list(table["exaggerated"]) == [True, True] + [False] * (len(table) - 2)
+    top = table["after (SD)"].to_numpy()[:2]
+    assert (np.abs(top) > np.abs(table["z (SD)"].to_numpy()[:2]) * 1.5).all()  # pushed away from the mean
+    assert "2 proportion(s)" in at.image[1].captions[0]
+
+    # chosen proportions with none chosen: a message, no caricature, no traceback
+    at.radio(key="car_mode").set_value("chosen proportions").run()
+    assert not at.exception and not at.error
+    assert "Choose one or more proportions" in at.warning[0].value
+    assert len(at.image) == 1 and not at.metric and "after (SD)" not in at.dataframe[0].value
+    name = stats.proportions.names[3]
+    at.multiselect(key="car_chosen").select(name).run()
+    table = at.dataframe[0].value
+    assert list(table.loc[table["exaggerated"], "name"]) == [name] and len(at.image) == 2
+
+
+def test_caricature_becomes_the_current_face_and_exports():
+    at = _with_a_face("caricature")
+    source = current(at)
+    at.slider(key="car_factor").set_value(2.0).run()
+    at.button(key="car_use").click().run()
+    made = current(at)
+    assert made.generator["name"] == "caricature" and made.generator["factor"] == 2.0
+    assert made.generator["source"]["name"] == source.name
+    assert made.mahalanobis == pytest.approx(2 * source.mahalanobis, rel=0.05)
+    assert at.slider(key="car_factor").value == 1.0 and "now the current face" in at.success[0].value
+    assert at.button(key="car_use").disabled  # factor 1: the face itself
+    at.session_state["test_page"] = "export"
+    at.run()
+    assert not at.exception and len(at.get("download_button")) == 5 and "caricature ×2" in at.markdown[0].value
+    at.session_state["test_page"] = "caricature"
+    at.run()
+    at.button(key="car_back").click().run()
+    assert current(at) is source and not at.success
+
+
+def test_expression_page_sliders_change_the_pictures():
+    at = _with_a_face("expression")
+    assert not at.exception and not at.error
+    neutral = _picture(at, "neutral")
+    disp, musc = _picture(at, "ICT scans transferred"), _picture(at, "muscle-driven")
+    assert neutral == disp == musc  # all six at 0: the neutral face three times
+    at.slider(key="ex_joy").set_value(0.8).run()
+    assert not at.exception
+    disp1, musc1 = _picture(at, "ICT scans transferred"), _picture(at, "muscle-driven")
+    assert _picture(at, "neutral") == neutral and len({neutral, disp1, musc1}) == 3
+    assert "joy 0.8" in at.image[1].captions[0]
+    at.slider(key="ex_surprise").set_value(0.5).run()
+    assert _picture(at, "ICT scans transferred") not in (disp, disp1)
+    at.button(key="ex_reset").click().run()  # back to neutral
+    assert at.slider(key="ex_joy").value == 0.0 and _picture(at, "ICT scans transferred") == disp
+    assert not at.slider(key="ex_surprise").value
+    labels = [d.label for d in at.get("download_button")]
+    assert labels == ["This mix, displacement (GLB)", "This mix, muscles (GLB)",
+                      "Blendshapes: 52 ARKit + 14 visemes (GLB)"]
+    assert not any(s.key.startswith("ex_ak_") for s in at.slider)  # the expander is closed: nothing built
+
+
+def test_expression_page_arkit_sliders():
+    at = _with_a_face("expression")
+    at.session_state["ex_arkit"] = True  # the expander opened
+    at.run()
+    assert not at.exception
+    arkit = [s for s in at.slider if s.key.startswith("ex_ak_")]
+    assert len(arkit) == 52 and len({s.key for s in arkit}) == 52
+    assert {s.label for s in arkit} >= {"jawOpen", "eyeBlinkLeft", "mouthSmileRight", "tongueOut"}
+    rest = _picture(at, "ARKit: neutral")
+    at.slider(key="ex_ak_jawOpen").set_value(0.7).run()
+    opened = _picture(at, "ARKit: jawOpen 0.7")
+    at.slider(key="ex_ak_eyeBlinkLeft").set_value(1.0).run()
+    both = _picture(at, "ARKit: eyeBlinkLeft 1, jawOpen 0.7")
+    assert len({rest, opened, both}) == 3
+    assert _picture(at, "ICT scans transferred") == _picture(at, "neutral")  # the six are apart from these
+    at.button(key="ex_ak_reset").click().run()
+    assert _picture(at, "ARKit: neutral") == rest
+
+
+def test_expression_pieces(studio):
+    from studio.app.views import expression
+
+    face = studio.random_faces(1, seed=6)[0]
+    names, fields = face.blendshapes()
+    groups = expression._groups(tuple(names[:52]))
+    cells = [n for _, rows in groups for row in rows for n in row]
+    assert sorted(n for n in cells if n) == sorted(names[:52])  # every ARKit shape once, no viseme
+    assert all(len(row) == expression.COLUMNS for _, rows in groups for row in rows)
+    for _, rows in groups:  # a left/right pair side by side in one row
+        for row in rows:
+            for a, b in itertools.pairwise(row):
+                if a and a.endswith("Left") and a[:-4] + "Right" in names:
+                    assert b == a[:-4] + "Right"
+    fp = state.fingerprint(face)
+    jaw, blink = names.index("jawOpen"), names.index("eyeBlinkRight")
+    moved = expression._arkit_vertices(face, fp, ((jaw, 0.5), (blink, 1.0)))
+    np.testing.assert_allclose(moved, face.vertices + 0.5 * fields[jaw] + fields[blink], atol=1e-4)
+    glb = expression._glb(face, moved)()
+    scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene")
+    assert sum(len(g.vertices) for g in scene.geometry.values()) >= studio.mesh.n_vertices
+    data = expression._blendshape_glb(face)()
+    doc = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    assert doc["meshes"][0]["extras"]["targetNames"] == names and len(names) == 66

@@ -10,7 +10,9 @@ installs both). Without them the tests skip, unless
 from __future__ import annotations
 
 import io
+import json
 import os
+import re
 import time
 
 import pytest
@@ -190,4 +192,72 @@ def test_photo_page_landmarks_are_dragged_and_refitted(context, app_url, tmp_pat
     # back to the detector's landmarks
     page.get_by_role("button", name="Back to the found landmarks").click()
     page.get_by_text("dragged in the app").wait_for(state="detached", timeout=120_000)
+    assert not page.get_by_text("Traceback").count()
+
+
+def _picture_src(page, caption: str) -> str:
+    """The address of the rendered picture whose caption starts with ``caption``."""
+    return page.locator('[data-testid="stImage"]', has_text=re.compile("^" + re.escape(caption))).locator(
+        "img").get_attribute("src")
+
+
+def _to_page(context, app_url: str, title: str):
+    """A session with a face (the Random page makes one), switched to the page ``title``."""
+    page = open_page(context, f"{app_url}/")
+    page.locator('[data-testid="stSidebarNavLink"]', has_text=title).click()
+    page.get_by_role("heading", name=title).wait_for(timeout=60_000)
+    return page
+
+
+def _press(page, slider: str, presses: int) -> None:
+    thumb = page.get_by_role("slider", name=slider)
+    thumb.focus()
+    for _ in range(presses):
+        thumb.press("ArrowRight")
+
+
+def test_caricature_page_factor_changes_the_caricature(context, app_url):
+    page = _to_page(context, app_url, "Caricature")
+    page.locator('[data-testid="stImage"]', has_text="after: ×1.5,").wait_for(timeout=120_000)
+    before, after = _picture_src(page, "before:"), _picture_src(page, "after:")
+    assert before != after
+    _press(page, "Factor", 4)  # 1.5 -> 1.7
+    page.locator('[data-testid="stImage"]', has_text="after: ×1.7,").wait_for(timeout=60_000)
+    assert _picture_src(page, "after:") not in (after, before)
+    assert _picture_src(page, "before:") == before
+    assert page.locator('[data-testid="stMetric"]', has_text="Distinctiveness").inner_text().count("→") == 1
+    page.get_by_role("button", name="Make the caricature the current face").click()
+    page.get_by_text("The caricature is now the current face").wait_for(timeout=60_000)
+    page.locator('[data-testid="stSidebar"]').get_by_text("caricature ×1.7").wait_for(timeout=60_000)
+    assert not page.get_by_text("Traceback").count()
+
+
+def test_expression_page_sliders_change_the_pictures(context, app_url, tmp_path):
+    page = _to_page(context, app_url, "Expression")
+    page.locator('[data-testid="stImage"]', has_text="muscle-driven").wait_for(timeout=120_000)
+    neutral = _picture_src(page, "neutral")
+    disp, musc = _picture_src(page, "ICT scans transferred"), _picture_src(page, "muscle-driven")
+    _press(page, "Joy", 10)  # 0 -> 0.5
+    page.locator('[data-testid="stImage"]', has_text="muscle-driven: joy 0.5").wait_for(timeout=60_000)
+    page.locator('[data-testid="stImage"]', has_text="(displacement): joy 0.5").wait_for(timeout=60_000)
+    disp1, musc1 = _picture_src(page, "ICT scans transferred"), _picture_src(page, "muscle-driven")
+    assert disp1 != disp and musc1 != musc and disp1 != musc1
+    assert _picture_src(page, "neutral") == neutral
+    # the ARKit expander: built when opened; a slider moves its picture
+    page.get_by_text("ARKit blendshapes", exact=True).click()
+    page.locator('[data-testid="stImage"]', has_text="ARKit: neutral").wait_for(timeout=120_000)
+    rest = _picture_src(page, "ARKit:")
+    page.get_by_role("tab", name="Jaw").click()
+    _press(page, "jawOpen", 10)
+    page.locator('[data-testid="stImage"]', has_text="ARKit: jawOpen 0.5").wait_for(timeout=60_000)
+    assert _picture_src(page, "ARKit:") != rest
+    # the blendshape GLB, built on click
+    with page.expect_download(timeout=120_000) as info:
+        page.get_by_role("button", name="Blendshapes: 52 ARKit + 14 visemes (GLB)").click()
+    path = tmp_path / "blendshapes.glb"
+    info.value.save_as(path)
+    data = path.read_bytes()
+    doc = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    names = doc["meshes"][0]["extras"]["targetNames"]
+    assert len(names) == 66 and names[:2] == ["browDownLeft", "browDownRight"] and "jawOpen" in names
     assert not page.get_by_text("Traceback").count()
