@@ -15,7 +15,7 @@ For each move the browser's own clock times the key press until
 Figures are printed with the target and the ratio measured / target. The
 browser and the server share the machine's two cores, so the figures include
 the browser's own work; timings are noisy, compare within one run. With
-``--gallery DIR`` it also saves screenshots of the three pages there.
+``--gallery DIR`` it also saves screenshots of the pages there.
 """
 
 from __future__ import annotations
@@ -37,8 +37,58 @@ TARGET_MS = 300.0
 SLIDERS = ("Nose length", "Mouth width", "Face width", "Chin length", "Eye separation")
 
 
+def full_page(page, path: Path, width: int = 1400) -> Path:
+    """A screenshot of the whole page: Streamlit scrolls inside its main block, so the
+    viewport is made as tall as the content first."""
+    height = page.evaluate("() => document.querySelector('[data-testid=\"stMain\"]').scrollHeight")
+    page.set_viewport_size({"width": width, "height": int(height)})
+    page.wait_for_timeout(1000)
+    bottom = page.evaluate("""() => Math.max(...[...document.querySelectorAll(
+        '[data-testid="stMainBlockContainer"] [data-testid="stElementContainer"], [data-testid="stExpander"]')]
+        .map((e) => e.getBoundingClientRect().bottom))""")
+    page.set_viewport_size({"width": width, "height": int(bottom) + 48})
+    page.wait_for_timeout(2500)
+    page.screenshot(path=str(path), full_page=True)
+    return path
+
+
+def face_page_screenshots(context, url: str, out: Path) -> list[Path]:
+    """Full-page screenshots of the Caricature (×2, top 5 proportions) and Expression (joy,
+    one ARKit shape) pages, on the Random page's first face."""
+    page = open_page(context, f"{url}/")
+    page.locator('[data-testid="stSidebarNavLink"]', has_text="Caricature").click()
+    page.locator('[data-testid="stImage"]', has_text="after: ×1.5,").wait_for(timeout=120_000)
+    page.get_by_text("most distinctive proportions (top k)").click()
+    page.locator('[data-testid="stImage"]', has_text="after: ×1.5, 5 proportion").wait_for(timeout=60_000)
+    factor = page.get_by_role("slider", name="Factor")
+    factor.focus()
+    for _ in range(10):
+        factor.press("ArrowRight")
+    page.locator('[data-testid="stImage"]', has_text="after: ×2, 5 proportion").wait_for(timeout=60_000)
+    paths = [full_page(page, out / "app_caricature.png")]
+    page.locator('[data-testid="stSidebarNavLink"]', has_text="Expression").click()
+    page.locator('[data-testid="stImage"]', has_text="muscle-driven").wait_for(timeout=120_000)
+    joy = page.get_by_role("slider", name="Joy")
+    joy.focus()
+    for _ in range(14):
+        joy.press("ArrowRight")
+    page.locator('[data-testid="stImage"]', has_text="muscle-driven: joy 0.7").wait_for(timeout=60_000)
+    page.get_by_text("ARKit blendshapes", exact=True).click()
+    page.locator('[data-testid="stImage"]', has_text="ARKit: neutral").wait_for(timeout=120_000)
+    page.get_by_role("tab", name="Mouth").click()
+    smile = page.get_by_role("slider", name="mouthSmileLeft")
+    smile.focus()
+    for _ in range(12):
+        smile.press("ArrowRight")
+    page.locator('[data-testid="stImage"]', has_text="ARKit: mouthSmileLeft 0.6").wait_for(timeout=60_000)
+    paths.append(full_page(page, out / "app_expression.png"))
+    page.close()
+    return paths
+
+
 def screenshots(context, url: str, out: Path) -> list[Path]:
-    """Screenshots of the Random, Identikit (after some requests), Photo and Export pages."""
+    """Screenshots of the Random, Identikit (after some requests), Photo and Export pages,
+    then of the Caricature and Expression pages."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     page = open_page(context, f"{url}/")
@@ -71,7 +121,7 @@ def screenshots(context, url: str, out: Path) -> list[Path]:
     page.wait_for_timeout(2500)
     paths.append(out / "app_export.png")
     page.screenshot(path=str(paths[-1]))
-    return paths
+    return paths + face_page_screenshots(context, url, out)
 
 
 def main() -> None:
