@@ -129,12 +129,20 @@ class Face:
 
     def blendshapes(self) -> tuple[list[str], np.ndarray]:
         """This face's 52 ARKit blendshapes and 14 visemes: names and (66, V, 3)
-        float32 offsets from :attr:`vertices` (mm); see :mod:`~studio.animation.blendshapes`."""
+        float32 offsets from :attr:`vertices` (mm), built once (about 20 MB);
+        see :mod:`~studio.animation.blendshapes`."""
+        names, fields = self._blendshapes
+        return list(names), fields
+
+    @cached_property
+    def _blendshapes(self) -> tuple[tuple[str, ...], np.ndarray]:
         from .animation.blendshapes import face_blendshapes
 
         mesh = self.studio.mesh
-        return face_blendshapes(self.expression_transfer, self.animator, mesh.expression_names,
-                                mesh.expression_deltas)
+        names, fields = face_blendshapes(self.expression_transfer, self.animator, mesh.expression_names,
+                                         mesh.expression_deltas)
+        fields.setflags(write=False)  # shared by every caller
+        return tuple(names), fields
 
     def write_blendshapes(self, path: str | Path) -> tuple[Path, list[str]]:
         """Write the face with its blendshapes as glTF 2.0 morph targets (GLB,
@@ -222,7 +230,7 @@ class Face:
 
     def release(self) -> None:
         """Drop the cached head and pictures (long runs keep memory bounded)."""
-        for key in ("calibration", "_renders", "animator", "_textured_colors", "expression_transfer"):
+        for key in ("calibration", "_renders", "animator", "_textured_colors", "expression_transfer", "_blendshapes"):
             self.__dict__.pop(key, None)
 
     def save(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[Path]:
