@@ -7,7 +7,9 @@ Two stages (see the module docs of :mod:`.statistical` and :mod:`.rbf`):
 (b) RBF - a two-pass Hardy-multiquadric interpolation of what (a) leaves at
     the feature points, so FDP sets outside the model are met too.
 
-Rigid parts (eyeballs, mouth interior) are then re-placed as rigid bodies.
+Rigid parts (eyeballs, mouth interior) are then re-placed as rigid bodies,
+skin that ends up inside them is pushed out (:mod:`.clearance`) and folded
+triangles are undone (:mod:`.untangle`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from ..constants import N_FDP
 from ..errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
+from .clearance import Clearance
 from .rbf import two_pass_operator
 from .rigid import RigidPart, load_rigid_parts, place_rigid_parts
 from .statistical import IdentityFitter
@@ -50,6 +53,9 @@ class CalibrationResult:
         "ab" (both stages) or "a" (statistical fit only).
     folds_left : int
         Flipped triangles that unfolding could not undo (normally 0).
+    penetration_mm : float
+        Deepest skin vertex left inside a rigid part, below the least height
+        over it that :mod:`.clearance` asks for (mm; normally 0).
     """
 
     vertices: np.ndarray
@@ -60,6 +66,7 @@ class CalibrationResult:
     fdp_error_mm: np.ndarray
     stages: str
     folds_left: int = 0
+    penetration_mm: float = 0.0
 
     @property
     def max_error_mm(self) -> float:
@@ -115,6 +122,11 @@ class Calibrator:
         tris = self.mesh.triangles
         skin = ~fixed[tris].all(axis=1)
         return Untangler(self.mesh.n_vertices, tris[skin], fixed, self.mesh.vertices)
+
+    @cached_property
+    def clearance(self) -> Clearance:
+        """Measure and removal of skin inside the rigid parts."""
+        return Clearance(self.mesh, self.parts)
 
     @cached_property
     def centre_rows(self) -> np.ndarray:
@@ -173,6 +185,8 @@ class Calibrator:
             residual = (target - self.fdps.positions(vertices))[rows]
             vertices += self.operator(reliable_only) @ residual.astype(np.float32)
         vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps, target)
+        vertices, depth = self.clearance(vertices)
+        cleared = vertices
         vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
         if folds:
             # last resorts, in turn: the given fold-free face, then the generic face itself (posed),
@@ -182,9 +196,16 @@ class Calibrator:
             for reference in ([] if fold_reference is None else [fold_reference]) + [posed_generic]:
                 vertices, folds = relax_towards(vertices, reference, u.triangles, u.generic_normals @ fit.rotation.T,
                                                 self.mesh.vertices)
+                # the blend bends the rigid parts and can sink skin into them again
+                vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps)
+                vertices, depth = self.clearance(vertices)
+                cleared = vertices
+                vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
                 if not folds:
                     break
+        if vertices is not cleared:  # unfolding moved the skin after the clearance step
+            depth = self.clearance.measure(vertices).max_depth_mm
         error = np.linalg.norm(self.fdps.positions(vertices) - target, axis=1)
         return CalibrationResult(vertices=vertices, coefficients=fit.coefficients, rotation=fit.rotation,
                                  translation=fit.translation, target=target, fdp_error_mm=error,
-                                 stages=stages, folds_left=folds)
+                                 stages=stages, folds_left=folds, penetration_mm=depth)
