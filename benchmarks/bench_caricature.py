@@ -13,7 +13,10 @@ measured / target):
   (0.5, 1, 1.5, 2) on every face;
 - flipped triangles after calibration at factor 2 (none allowed), and how
   far the feature points gave way where the mesh blended back to the source
-  to avoid folds (the largest per face);
+  (or was pushed out of the eyeballs and teeth) to avoid folds and
+  penetration (the largest per face);
+- skin left inside the rigid parts at factor 2 (none allowed: see
+  ``studio/calibration/clearance.py``), and the calibration time;
 
 for the difference caricature (the default) and for the top-5 proportions one.
 """
@@ -41,6 +44,7 @@ def main() -> None:
     rows = []
     for label, kw in (("difference", {}), ("top-5 proportions", {"top": 5})):
         nearest_self, growth, monotonic, folded, folds, times, give = 0, [], 0, 0, 0, [], []
+        pierced, deepest, cal_times = 0, [], []
         for i in range(args.faces):
             x = db.fdps[i]
             source = studio.face_from_fdps(x, name=f"db{i}")
@@ -53,7 +57,13 @@ def main() -> None:
             dist = [studio.caricature(source, f, **kw)[1].distinctiveness for f in (0.5, 1.0, 1.5, 2.0)]
             monotonic += int(np.all(np.diff(dist) > 0))
             face, _ = studio.caricature(source, 2.0, **kw)
-            n = face.calibration.folds_left
+            source.calibration  # the fold reference, calibrated first (not timed)
+            t = time.perf_counter()
+            cal = face.calibration
+            cal_times.append(time.perf_counter() - t)
+            deepest.append(cal.penetration_mm)
+            pierced += int(cal.penetration_mm > 0)
+            n = cal.folds_left
             give.append(float(face.calibration.fdp_error_mm.max()))
             folded += int(n > 0)
             folds += n
@@ -70,7 +80,11 @@ def main() -> None:
                  (f"{label}: x2 flipped triangles in all", f"{folds}", "0", "-"),
                  (f"{label}: x2 feature points giving way (max mm; median, p90)",
                   f"{np.median(give):.1f}; {np.percentile(give, 90):.1f}", "-", "-"),
-                 (f"{label}: time per caricature (median)", f"{np.median(times) * 1e3:.1f} ms", "-", "-")]
+                 (f"{label}: x2 faces with skin inside a rigid part", f"{pierced} / {n}", f"0 / {n}", "-"),
+                 (f"{label}: x2 deepest skin inside a rigid part (max)", f"{max(deepest):.2f} mm", "0", "-"),
+                 (f"{label}: time per caricature (median)", f"{np.median(times) * 1e3:.1f} ms", "-", "-"),
+                 (f"{label}: x2 calibration time (median; max)",
+                  f"{np.median(cal_times) * 1e3:.0f}; {max(cal_times) * 1e3:.0f} ms", "-", "-")]
     print_table(rows)
 
 

@@ -72,8 +72,14 @@ RELAX_ITERATIONS = 30
 #: not the lids' and lips' inner sides, which lie on the eyeballs and teeth
 #: unseen, nor the rims of the lids and lips (at 0.3 the lips' seam of
 #: database face 42 counted, where the teeth show through the parted lips).
-CLEARANCE_BAND_MM = 15.0
+CLEARANCE_BAND_MM = 25.0
 CLEARANCE_FACING = 0.5
+#: Skin is over (or under) a part where it lies within OFFSET (mm) of the
+#: normal at its nearest part vertex; farther to the side (past the gums'
+#: edge, under the jaw) its height over the part means nothing. The band is
+#: wide because a caricature's skin slides far over the parts (a cheek 17 mm
+#: from the gums on the generic face lies on them at factor 2).
+CLEARANCE_OFFSET_MM = 3.0
 #: Each checked vertex must keep a height over the part of at least
 #: min(h0 - CONTACT, FLOOR), h0 its height on the generic face: skin over a
 #: part keeps FLOOR (mm) of tissue (at 0 the part shows through, in flecks
@@ -97,8 +103,13 @@ CLEARANCE_SCREEN_MM = 0.5
 #: below 0.61 / SPREAD whatever the push (steeper fields fold the already
 #: squeezed triangles of a caricature); at most ITERATIONS rounds.
 CLEARANCE_SIGMA_MM = 4.0
-CLEARANCE_SPREAD = 2.0
+CLEARANCE_SPREAD = 1.5
 CLEARANCE_ITERATIONS = 12
+#: Where the fold fallback blends a caricature back towards its source, the
+#: skin is pushed out of the parts again and the blend repeated on any new
+#: folds, at most this many times (of the 100 benchmark faces at factor 2, 90
+#: need one blend, one two and two three; the limit leaves one spare).
+CLEARANCE_RELAX_ROUNDS = 4
 
 # --- muscles ---------------------------------------------------------------
 #: The ridge on muscle activations is charged per (peak displacement / this)^2,

@@ -10,7 +10,7 @@ from studio.calibration.calibrate import Calibrator
 from studio.calibration.rbf import cardinal_matrix
 from studio.calibration.rigid import kabsch
 from studio.calibration.untangle import flipped_triangles
-from studio.constants import CALIBRATION_FDP_TOLERANCE_MM, RIGID_EDGE_TOLERANCE
+from studio.constants import CALIBRATION_FDP_TOLERANCE_MM, CLEARANCE_SPREAD, RIGID_EDGE_TOLERANCE
 from studio.errors import StudioError
 from studio.population.database import identity_heads
 
@@ -79,7 +79,7 @@ def test_rbf_reproduces_linear_fields(rng):
     np.testing.assert_allclose(w @ (centres @ a.T + b), points @ a.T + b, atol=1e-6)
 
 
-def test_rbf_stage_meets_points_outside_the_model(calibrator, generic_points, fdps, rng):
+def test_rbf_stage_meets_points_outside_the_model(calibrator, generic_points, fdps, mesh, rng, monkeypatch):
     # an FDP set no identity can reproduce: a 6 mm longer nose tip and random skin jitter
     target = generic_points.copy()
     target[fdps.index("9.3")] += [0, -2, 6]
@@ -88,10 +88,19 @@ def test_rbf_stage_meets_points_outside_the_model(calibrator, generic_points, fd
     target[fdps.index("11.5")] = target[fdps.index("11.4")]
     # 7.1 is defined as the mean of 10.3, 10.4, 2.13, 2.14: keep the set consistent
     target[fdps.index("7.1")] = target[[fdps.index(i) for i in ("10.3", "10.4", "2.13", "2.14")]].mean(axis=0)
-    r = calibrator.calibrate(target)
-    assert r.max_error_mm < CALIBRATION_FDP_TOLERANCE_MM
     a = calibrator.calibrate(target, stages="a")
-    assert a.max_error_mm > 1.0  # stage (a) alone cannot: the RBF did it
+    assert a.max_error_mm > 1.0  # stage (a) alone cannot: the RBF does it
+    # this jitter turns the left eyeball (its turn about the pupil follows the RBF) 2 mm into the outer
+    # eye corner, where the clearance step then pushes the skin and the corner points give way; the RBF
+    # stage itself meets every point
+    r = calibrator.calibrate(target)
+    assert r.penetration_mm == 0.0 and r.folds_left == 0
+    eye = np.linalg.norm(generic_points - generic_points[fdps.index("3.5")], axis=1) < 20.0
+    assert r.fdp_error_mm[~eye].max() < CALIBRATION_FDP_TOLERANCE_MM and r.max_error_mm < 2.0
+    monkeypatch.setitem(calibrator.__dict__, "clearance", NoClearance(calibrator.clearance))
+    bare = calibrator.calibrate(target)
+    assert bare.max_error_mm < CALIBRATION_FDP_TOLERANCE_MM
+    assert bare.penetration_mm > 0.5
 
 
 def _rotation(rng):
@@ -154,3 +163,90 @@ def test_every_database_face_calibrates_without_folds(studio):
         cal = studio.calibrator.calibrate(db.fdps[i])
         assert cal.folds_left == 0
         assert np.median(cal.fdp_error_mm) < 0.1 and cal.fdp_error_mm.max() < 5.0
+
+
+class NoClearance:
+    """A calibrator's clearance step switched off (its measure still works):
+    ``monkeypatch.setitem(calibrator.__dict__, "clearance", NoClearance(calibrator.clearance))``."""
+
+    def __init__(self, real):
+        self.real = real
+
+    def __call__(self, vertices):
+        return vertices, self.real.measure(vertices).max_depth_mm
+
+    def measure(self, vertices):
+        return self.real.measure(vertices)
+
+
+def test_ordinary_faces_are_untouched_by_the_clearance_step(calibrator, random_sets, database, monkeypatch):
+    """Ordinary faces keep their skin over the eyeballs and teeth: the step
+    finds nothing to do and hands the very same array back."""
+    real = calibrator.clearance
+    changed = []
+
+    class Spy(NoClearance):
+        def __call__(self, vertices):
+            out, depth = real(vertices)
+            changed.append(out is not vertices)
+            return out, depth
+
+    monkeypatch.setitem(calibrator.__dict__, "clearance", Spy(real))
+    for x in np.concatenate([random_sets, database.fdps[:100]]):
+        r = calibrator.calibrate(x)
+        assert r.penetration_mm == 0.0
+    assert len(changed) >= 200 and not any(changed)
+
+
+def test_clearance_measures_and_removes_skin_inside_a_part(calibrator, mesh):
+    """An eyeball pushed 6 mm forward into its lids: the measure sees it (and
+    only there), the step pushes the skin out without folds, the eyeball stays
+    where it was put and the rest of the head does not move."""
+    clr = calibrator.clearance
+    g = mesh.vertices
+    assert clr.measure(g).max_depth_mm == 0.0 and clr(g)[0] is g
+    eye = next(p for p in calibrator.parts if p.name == "eyeball_left")
+    v = g.copy()
+    v[eye.vertices] += [0.0, 0.0, 6.0]
+    before = clr.measure(v)
+    assert before["eyeball_left"] > 2.0 and before.count[0] > 50
+    assert before["eyeball_right"] == 0.0 and before["mouth"] == 0.0
+    out, left = clr(v)
+    assert left == 0.0 and clr.measure(out).max_depth_mm == 0.0
+    np.testing.assert_array_equal(out[eye.vertices], v[eye.vertices])
+    far = np.linalg.norm(g - g[eye.vertices].mean(axis=0), axis=1) > 60.0
+    np.testing.assert_array_equal(out[far], v[far])
+    assert len(flipped_triangles(out, g, calibrator.untangler.triangles)) == 0
+    moved = np.linalg.norm(out - v, axis=1)
+    assert 2.0 < moved.max() < 10.0
+
+
+def test_clearance_field_meets_its_push_with_a_bounded_slope(calibrator, mesh):
+    """One deep push: the field is the push itself at the seed, falls off
+    with a slope below 0.61 / CLEARANCE_SPREAD along every mesh edge, and
+    stops 3 radii away."""
+    g = mesh.vertices
+    seed = 3000
+    push = np.array([[0.0, -3.0, 9.0]])
+    reach, move = calibrator.clearance.field(np.array([seed]), push)
+    np.testing.assert_allclose(move[np.searchsorted(reach, seed)], push[0], atol=1e-9)
+    size = np.zeros(len(g))
+    size[reach] = np.linalg.norm(move, axis=1)
+    tris = mesh.triangles
+    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    slope = np.abs(size[edges[:, 0]] - size[edges[:, 1]]) / np.linalg.norm(g[edges[:, 0]] - g[edges[:, 1]], axis=1)
+    assert slope.max() <= 0.61 / CLEARANCE_SPREAD
+    radius = CLEARANCE_SPREAD * np.linalg.norm(push)
+    assert np.linalg.norm(g[reach] - g[seed], axis=1).max() <= 3.0 * radius
+
+
+def test_calibration_keeps_skin_over_eyeballs_set_forward(calibrator, generic_points, fdps):
+    """Any FDP set, not only caricatures: pupils 3 mm ahead of the generic
+    lids put the eyeballs into them; the lids give way, the pupils stay."""
+    target = generic_points.copy()
+    pupils = [fdps.index("3.5"), fdps.index("3.6")]
+    target[pupils] += [0.0, 0.0, 3.0]
+    r = calibrator.calibrate(target)
+    assert r.penetration_mm == 0.0 and r.folds_left == 0
+    assert calibrator.clearance.measure(r.vertices).max_depth_mm == 0.0
+    assert r.fdp_error_mm[pupils].max() < CALIBRATION_FDP_TOLERANCE_MM

@@ -9,6 +9,7 @@ import pytest
 
 from studio.calibration.rigid import kabsch
 from studio.cli import main
+from studio.constants import RIGID_EDGE_TOLERANCE
 from studio.errors import DataFileError, StudioError
 from studio.generators.caricature import caricature, check_factor, exaggerate_difference, proportion_targets
 from studio.population.measures import load_measures
@@ -222,3 +223,42 @@ def test_rigid_parts_move_with_the_skin_around_them(studio, rng):
         np.testing.assert_allclose(got[rows], moved[rows], atol=1e-6)
     others = np.setdiff1d(np.arange(84), np.concatenate([rows for rows, _ in parts]))
     np.testing.assert_array_equal(got[others], wild[others])
+
+
+def _rigid_parts_rigid(studio, vertices):
+    tris, g = studio.mesh.triangles, studio.mesh.vertices
+    for part in studio.parts:
+        t = tris[np.isin(tris, part.vertices).all(axis=1)]
+        e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]]])
+        rest = np.linalg.norm(g[e[:, 0]] - g[e[:, 1]], axis=1)
+        now = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+        assert np.abs(now / rest - 1).max() < RIGID_EDGE_TOLERANCE, part.name
+
+
+@pytest.mark.parametrize("index", [8, 82])
+def test_extreme_caricatures_keep_the_skin_over_eyes_and_teeth(studio, index, monkeypatch):
+    """Database faces 8 and 82 at factor 2: the identity fit shrinks their eyes
+    and mouth, and the generic eyeballs and teeth, put back rigidly, came
+    through the lids, cheeks and upper lip (the sclera white below the eyes,
+    gums under the nose). The calibration pushes the skin out, without folds."""
+    from test_calibration import NoClearance
+
+    from studio.calibration.untangle import flipped_triangles
+
+    cal = studio.calibrator
+    source = studio.face_from_fdps(studio.database.fdps[index])
+    made, _ = studio.caricature(source, 2.0)
+    r = made.calibration
+    assert r.folds_left == 0 and r.penetration_mm == 0.0
+    assert cal.clearance.measure(r.vertices).max_depth_mm == 0.0
+    assert len(flipped_triangles(r.vertices, studio.mesh.vertices, cal.untangler.triangles)) == 0
+    _rigid_parts_rigid(studio, r.vertices)
+    # the lids, cheeks and nose give way around the eyeballs and teeth, and the fold fallback blends
+    # towards the source (of the 100 benchmark faces these two give way most: median 0.8 and 1.4 mm)
+    assert np.median(r.fdp_error_mm) < 2.0
+    # what the step prevents: without it the skin lies millimetres inside the parts
+    monkeypatch.setitem(cal.__dict__, "clearance", NoClearance(cal.clearance))
+    bare = cal.calibrate(made.fdps, fold_reference=source.vertices)
+    assert bare.penetration_mm > 3.0
+    # and the source face itself, not penetrating, comes out the same either way
+    np.testing.assert_array_equal(cal.calibrate(source.fdps).vertices, source.vertices)

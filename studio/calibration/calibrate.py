@@ -14,12 +14,13 @@ triangles are undone (:mod:`.untangle`).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
-from ..constants import N_FDP
+from ..constants import CLEARANCE_RELAX_ROUNDS, N_FDP
 from ..errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
@@ -28,6 +29,8 @@ from .rbf import two_pass_operator
 from .rigid import RigidPart, load_rigid_parts, place_rigid_parts
 from .statistical import IdentityFitter
 from .untangle import Untangler, relax_towards
+
+log = logging.getLogger(__name__)
 
 STAGES = ("a", "ab")
 
@@ -145,6 +148,49 @@ class Calibrator:
             self.__dict__[key] = np.ascontiguousarray(op.astype(np.float32))
         return self.__dict__[key]
 
+    def _relax_and_clear(self, vertices: np.ndarray, reference: np.ndarray, rotation: np.ndarray,
+                         translation: np.ndarray) -> tuple[np.ndarray, int, float]:
+        """Blend a folded mesh back towards a fold-free one around its folds, keeping the skin clear of the parts.
+
+        The blend (:func:`.untangle.relax_towards`) bends the rigid parts,
+        which are placed rigidly again, and can sink skin into them; pushing it
+        out (:mod:`.clearance`) can fold it again, which unfolding or another
+        blend undoes, at most ``CLEARANCE_RELAX_ROUNDS`` times. If folds still
+        come back, the last fold-free blend is kept: a fold is worse than skin
+        left inside a part, which ``penetration_mm`` reports.
+
+        Parameters
+        ----------
+        vertices, reference : (V, 3) float
+            The folded mesh and a fold-free one of the same face (same frame).
+        rotation, translation : (3, 3), (3,) float
+            The mesh's pose.
+
+        Returns
+        -------
+        vertices : (V, 3) float
+        folds : int
+            Flipped triangles left (0 unless the blend itself failed).
+        depth : float
+            Deepest skin left inside a rigid part (mm).
+        """
+        u = self.untangler
+        normals = u.generic_normals @ rotation.T
+        for _ in range(CLEARANCE_RELAX_ROUNDS):
+            vertices, folds = relax_towards(vertices, reference, u.triangles, normals, self.mesh.vertices)
+            vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps)
+            if folds:
+                return vertices, folds, self.clearance.measure(vertices).max_depth_mm
+            cleared, depth = self.clearance(vertices)
+            if cleared is vertices:
+                return vertices, 0, depth
+            cleared, folds = u(cleared, rotation, translation)
+            if not folds:
+                return cleared, 0, depth
+            fold_free, vertices = vertices, cleared
+        log.debug("calibration: pushing the skin out of the rigid parts kept folding it; left as blended")
+        return fold_free, 0, self.clearance.measure(fold_free).max_depth_mm
+
     def calibrate(self, target, stages: str = "ab", reliable_only: bool = False,
                   pose: str = "model", fold_reference: np.ndarray | None = None) -> CalibrationResult:
         """Calibrate the generic face to an FDP set.
@@ -191,18 +237,12 @@ class Calibrator:
         if folds:
             # last resorts, in turn: the given fold-free face, then the generic face itself (posed),
             # which is fold-free by definition; each only around the folds
-            u = self.untangler
             posed_generic = self.mesh.vertices @ fit.rotation.T + fit.translation
             for reference in ([] if fold_reference is None else [fold_reference]) + [posed_generic]:
-                vertices, folds = relax_towards(vertices, reference, u.triangles, u.generic_normals @ fit.rotation.T,
-                                                self.mesh.vertices)
-                # the blend bends the rigid parts and can sink skin into them again
-                vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps)
-                vertices, depth = self.clearance(vertices)
-                cleared = vertices
-                vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
+                vertices, folds, depth = self._relax_and_clear(vertices, reference, fit.rotation, fit.translation)
                 if not folds:
                     break
+            cleared = vertices
         if vertices is not cleared:  # unfolding moved the skin after the clearance step
             depth = self.clearance.measure(vertices).max_depth_mm
         error = np.linalg.norm(self.fdps.positions(vertices) - target, axis=1)

@@ -56,6 +56,7 @@ from ..constants import (
     CLEARANCE_FLOOR_MM,
     CLEARANCE_ITERATIONS,
     CLEARANCE_MM,
+    CLEARANCE_OFFSET_MM,
     CLEARANCE_SCREEN_MM,
     CLEARANCE_SIGMA_MM,
     CLEARANCE_SPREAD,
@@ -200,6 +201,8 @@ class Clearance:
         (``slide``), so only the vertices with ``h0 - slide`` less than
         ``CLEARANCE_SCREEN_MM`` above their goal are looked up (nearest outer
         vertex now); the others, clear of the part, get that lower bound.
+        Vertices more than ``CLEARANCE_OFFSET_MM`` to the side of their
+        nearest part vertex's normal are beside the part: height infinity.
         """
         g = self.generic
         rot, trans = kabsch(g[shell.sample], vertices[shell.sample])
@@ -209,7 +212,13 @@ class Clearance:
         close = np.flatnonzero(h < shell.goal + CLEARANCE_SCREEN_MM)
         if len(close):
             _, q[close] = shell.tree.query(local[close])
-            h[close] = np.einsum("ij,ij->i", local[close] - g[shell.outer[q[close]]], shell.outer_normals[q[close]])
+            r = local[close] - g[shell.outer[q[close]]]
+            n = shell.outer_normals[q[close]]
+            height = np.einsum("ij,ij->i", r, n)
+            # skin beside the part rather than over or under it (past the gums' edge, under the jaw)
+            # has no height over it: it cannot be inside
+            beside = np.linalg.norm(r - height[:, None] * n, axis=1) > CLEARANCE_OFFSET_MM
+            h[close] = np.where(beside, np.inf, height)
         return h, shell.outer_normals[q] @ rot.T
 
     def depths(self, vertices: np.ndarray) -> list[np.ndarray]:
