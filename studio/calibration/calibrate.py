@@ -15,8 +15,9 @@ triangles are undone (:mod:`.untangle`).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from functools import cached_property
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -58,7 +59,8 @@ class CalibrationResult:
         Flipped triangles that unfolding could not undo (normally 0).
     penetration_mm : float
         Deepest skin vertex left inside a rigid part, below the least height
-        over it that :mod:`.clearance` asks for (mm; normally 0).
+        over it that :mod:`.clearance` asks for (mm; normally 0). Measured on
+        first use where unfolding moved the skin after the clearance step.
     """
 
     vertices: np.ndarray
@@ -69,7 +71,13 @@ class CalibrationResult:
     fdp_error_mm: np.ndarray
     stages: str
     folds_left: int = 0
-    penetration_mm: float = 0.0
+    penetration: float | Callable[[], float] = field(default=0.0, repr=False)
+
+    @cached_property
+    def penetration_mm(self) -> float:
+        """Deepest skin vertex left inside a rigid part (mm)."""
+        p = self.penetration
+        return float(p() if callable(p) else p)
 
     @property
     def max_error_mm(self) -> float:
@@ -148,6 +156,10 @@ class Calibrator:
             self.__dict__[key] = np.ascontiguousarray(op.astype(np.float32))
         return self.__dict__[key]
 
+    def _penetration(self, vertices: np.ndarray) -> float:
+        """Deepest skin vertex of a mesh inside a rigid part (mm)."""
+        return self.clearance.measure(vertices).max_depth_mm
+
     def _relax_and_clear(self, vertices: np.ndarray, reference: np.ndarray, rotation: np.ndarray,
                          translation: np.ndarray) -> tuple[np.ndarray, int, float]:
         """Blend a folded mesh back towards a fold-free one around its folds, keeping the skin clear of the parts.
@@ -180,7 +192,7 @@ class Calibrator:
             vertices, folds = relax_towards(vertices, reference, u.triangles, normals, self.mesh.vertices)
             vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps)
             if folds:
-                return vertices, folds, self.clearance.measure(vertices).max_depth_mm
+                return vertices, folds, self._penetration(vertices)
             cleared, depth = self.clearance(vertices)
             if cleared is vertices:
                 return vertices, 0, depth
@@ -189,7 +201,7 @@ class Calibrator:
                 return cleared, 0, depth
             fold_free, vertices = vertices, cleared
         log.debug("calibration: pushing the skin out of the rigid parts kept folding it; left as blended")
-        return fold_free, 0, self.clearance.measure(fold_free).max_depth_mm
+        return fold_free, 0, self._penetration(fold_free)
 
     def calibrate(self, target, stages: str = "ab", reliable_only: bool = False,
                   pose: str = "model", fold_reference: np.ndarray | None = None) -> CalibrationResult:
@@ -243,9 +255,9 @@ class Calibrator:
                 if not folds:
                     break
             cleared = vertices
-        if vertices is not cleared:  # unfolding moved the skin after the clearance step
-            depth = self.clearance.measure(vertices).max_depth_mm
+        if vertices is not cleared:  # unfolding moved the skin after the clearance step: measure if asked
+            depth = partial(self._penetration, vertices)
         error = np.linalg.norm(self.fdps.positions(vertices) - target, axis=1)
         return CalibrationResult(vertices=vertices, coefficients=fit.coefficients, rotation=fit.rotation,
                                  translation=fit.translation, target=target, fdp_error_mm=error,
-                                 stages=stages, folds_left=folds, penetration_mm=depth)
+                                 stages=stages, folds_left=folds, penetration=depth)
