@@ -57,7 +57,7 @@ def main() -> None:
             dist = [studio.caricature(source, f, **kw)[1].distinctiveness for f in (0.5, 1.0, 1.5, 2.0)]
             monotonic += int(np.all(np.diff(dist) > 0))
             face, _ = studio.caricature(source, 2.0, **kw)
-            source.calibration  # the fold reference, calibrated first (not timed)
+            _ = source.calibration  # the fold reference, calibrated first (not timed)
             t = time.perf_counter()
             cal = face.calibration
             cal_times.append(time.perf_counter() - t)

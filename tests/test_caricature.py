@@ -262,3 +262,36 @@ def test_extreme_caricatures_keep_the_skin_over_eyes_and_teeth(studio, index, mo
     assert bare.penetration_mm > 3.0
     # and the source face itself, not penetrating, comes out the same either way
     np.testing.assert_array_equal(cal.calibrate(source.fdps).vertices, source.vertices)
+
+
+def _showing_through(studio, vertices, materials, size=512):
+    """Pixels of a front view where one of ``materials`` is seen in front of face
+    skin lying behind it (more than 0.3 mm): a rigid part showing through the skin.
+    The eyes seen through the open lids have no skin behind them (the skin's
+    back faces are not drawn), so they do not count."""
+    r = studio.renderer
+    seen = r.render(vertices, "front", size, antialias=False).depth
+    skin = r.render(vertices, "front", size, only=frozenset({"M_Face"}), antialias=False).depth
+    part = r.render(vertices, "front", size, only=frozenset(materials), antialias=False).depth
+    front = (part > 0) & (np.abs(part - seen) < 0.05)
+    return int((front & (skin > part + 0.3)).sum())
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("index", [8, 82])
+def test_extreme_caricatures_show_no_sclera_or_gums_through_the_skin(studio, index, monkeypatch):
+    """What one sees: in the front view of database faces 8 and 82 at factor 2,
+    no gums or teeth in front of the skin and at most a few eyeball pixels at
+    the lids' rims (hundreds to thousands without the clearance step)."""
+    from test_calibration import NoClearance
+
+    eyes = ("M_ScleraLeft", "M_IrisLeft", "M_ScleraRight", "M_IrisRight")
+    mouth = ("M_GumsTongue", "M_Teeth")
+    cal = studio.calibrator
+    source = studio.face_from_fdps(studio.database.fdps[index])
+    made, _ = studio.caricature(source, 2.0)
+    assert _showing_through(studio, made.vertices, mouth) == 0
+    assert _showing_through(studio, made.vertices, eyes) < 30
+    monkeypatch.setitem(cal.__dict__, "clearance", NoClearance(cal.clearance))
+    bare = cal.calibrate(made.fdps, fold_reference=source.vertices).vertices
+    assert _showing_through(studio, bare, eyes) + _showing_through(studio, bare, mouth) > 500

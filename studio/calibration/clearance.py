@@ -13,7 +13,8 @@ eyeball or behind the gums, which then show through the skin.
 on the generic face, facing away from it: the outer skin over the part) has a
 *height* over the part, ``h = (s - q) . n_q``, with ``q`` the nearest vertex
 of the part's outer surface and ``n_q`` its outward normal, measured in the
-part's own frame (the part is rigid). It must keep ``h >= floor =
+part's own frame (the part is rigid); skin more than ``CLEARANCE_OFFSET_MM``
+to the side of ``n_q`` is beside the part, not over it. It must keep ``h >= floor =
 min(h0 - CLEARANCE_CONTACT_MM, CLEARANCE_FLOOR_MM)``, ``h0`` its height on
 the generic face: skin over a part keeps a little tissue over it, skin lying
 on it (the lid margins, the eye corners) may press in a little, as the ICT
