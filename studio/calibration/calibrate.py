@@ -7,24 +7,31 @@ Two stages (see the module docs of :mod:`.statistical` and :mod:`.rbf`):
 (b) RBF - a two-pass Hardy-multiquadric interpolation of what (a) leaves at
     the feature points, so FDP sets outside the model are met too.
 
-Rigid parts (eyeballs, mouth interior) are then re-placed as rigid bodies.
+Rigid parts (eyeballs, mouth interior) are then re-placed as rigid bodies,
+skin that ends up inside them is pushed out (:mod:`.clearance`) and folded
+triangles are undone (:mod:`.untangle`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
 
 import numpy as np
 
-from ..constants import N_FDP
+from ..constants import CLEARANCE_RELAX_ROUNDS, N_FDP
 from ..errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
+from .clearance import Clearance
 from .rbf import two_pass_operator
 from .rigid import RigidPart, load_rigid_parts, place_rigid_parts
 from .statistical import IdentityFitter
 from .untangle import Untangler, relax_towards
+
+log = logging.getLogger(__name__)
 
 STAGES = ("a", "ab")
 
@@ -50,6 +57,10 @@ class CalibrationResult:
         "ab" (both stages) or "a" (statistical fit only).
     folds_left : int
         Flipped triangles that unfolding could not undo (normally 0).
+    penetration_mm : float
+        Deepest skin vertex left inside a rigid part, below the least height
+        over it that :mod:`.clearance` asks for (mm; normally 0). Measured on
+        first use where unfolding moved the skin after the clearance step.
     """
 
     vertices: np.ndarray
@@ -60,6 +71,13 @@ class CalibrationResult:
     fdp_error_mm: np.ndarray
     stages: str
     folds_left: int = 0
+    penetration: float | Callable[[], float] = field(default=0.0, repr=False)
+
+    @cached_property
+    def penetration_mm(self) -> float:
+        """Deepest skin vertex left inside a rigid part (mm)."""
+        p = self.penetration
+        return float(p() if callable(p) else p)
 
     @property
     def max_error_mm(self) -> float:
@@ -117,6 +135,11 @@ class Calibrator:
         return Untangler(self.mesh.n_vertices, tris[skin], fixed, self.mesh.vertices)
 
     @cached_property
+    def clearance(self) -> Clearance:
+        """Measure and removal of skin inside the rigid parts."""
+        return Clearance(self.mesh, self.parts)
+
+    @cached_property
     def centre_rows(self) -> np.ndarray:
         """Feature-point rows that are RBF control points."""
         return np.flatnonzero(self.fdps.rbf)
@@ -132,6 +155,53 @@ class Calibrator:
                                    self.fdps.selector[rows], soft)
             self.__dict__[key] = np.ascontiguousarray(op.astype(np.float32))
         return self.__dict__[key]
+
+    def _penetration(self, vertices: np.ndarray) -> float:
+        """Deepest skin vertex of a mesh inside a rigid part (mm)."""
+        return self.clearance.measure(vertices).max_depth_mm
+
+    def _relax_and_clear(self, vertices: np.ndarray, reference: np.ndarray, rotation: np.ndarray,
+                         translation: np.ndarray) -> tuple[np.ndarray, int, float]:
+        """Blend a folded mesh back towards a fold-free one around its folds, keeping the skin clear of the parts.
+
+        The blend (:func:`.untangle.relax_towards`) bends the rigid parts,
+        which are placed rigidly again, and can sink skin into them; pushing it
+        out (:mod:`.clearance`) can fold it again, which unfolding or another
+        blend undoes, at most ``CLEARANCE_RELAX_ROUNDS`` times. If folds still
+        come back, the last fold-free blend is kept: a fold is worse than skin
+        left inside a part, which ``penetration_mm`` reports.
+
+        Parameters
+        ----------
+        vertices, reference : (V, 3) float
+            The folded mesh and a fold-free one of the same face (same frame).
+        rotation, translation : (3, 3), (3,) float
+            The mesh's pose.
+
+        Returns
+        -------
+        vertices : (V, 3) float
+        folds : int
+            Flipped triangles left (0 unless the blend itself failed).
+        depth : float
+            Deepest skin left inside a rigid part (mm).
+        """
+        u = self.untangler
+        normals = u.generic_normals @ rotation.T
+        for _ in range(CLEARANCE_RELAX_ROUNDS):
+            vertices, folds = relax_towards(vertices, reference, u.triangles, normals, self.mesh.vertices)
+            vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps)
+            if folds:
+                return vertices, folds, self._penetration(vertices)
+            cleared, depth = self.clearance(vertices)
+            if cleared is vertices:
+                return vertices, 0, depth
+            cleared, folds = u(cleared, rotation, translation)
+            if not folds:
+                return cleared, 0, depth
+            fold_free, vertices = vertices, cleared
+        log.debug("calibration: pushing the skin out of the rigid parts kept folding it; left as blended")
+        return fold_free, 0, self._penetration(fold_free)
 
     def calibrate(self, target, stages: str = "ab", reliable_only: bool = False,
                   pose: str = "model", fold_reference: np.ndarray | None = None) -> CalibrationResult:
@@ -173,18 +243,21 @@ class Calibrator:
             residual = (target - self.fdps.positions(vertices))[rows]
             vertices += self.operator(reliable_only) @ residual.astype(np.float32)
         vertices = place_rigid_parts(self.mesh.vertices, vertices, self.parts, self.fdps, target)
+        vertices, depth = self.clearance(vertices)
+        cleared = vertices
         vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
         if folds:
             # last resorts, in turn: the given fold-free face, then the generic face itself (posed),
             # which is fold-free by definition; each only around the folds
-            u = self.untangler
             posed_generic = self.mesh.vertices @ fit.rotation.T + fit.translation
             for reference in ([] if fold_reference is None else [fold_reference]) + [posed_generic]:
-                vertices, folds = relax_towards(vertices, reference, u.triangles, u.generic_normals @ fit.rotation.T,
-                                                self.mesh.vertices)
+                vertices, folds, depth = self._relax_and_clear(vertices, reference, fit.rotation, fit.translation)
                 if not folds:
                     break
+            cleared = vertices
+        if vertices is not cleared:  # unfolding moved the skin after the clearance step: measure if asked
+            depth = partial(self._penetration, vertices)
         error = np.linalg.norm(self.fdps.positions(vertices) - target, axis=1)
         return CalibrationResult(vertices=vertices, coefficients=fit.coefficients, rotation=fit.rotation,
                                  translation=fit.translation, target=target, fdp_error_mm=error,
-                                 stages=stages, folds_left=folds)
+                                 stages=stages, folds_left=folds, penetration=depth)
