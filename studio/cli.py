@@ -262,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
         folds = made.calibration.folds_left
         print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
               f"{c.distinctiveness:.2f} SD, Mahalanobis {face.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
-              f"{folds} flipped triangles; wrote {len(files)} files to {args.out}")
+              f"{folds} flipped triangles, skin inside the eyes or teeth {made.calibration.penetration_mm:.2f} mm; "
+              f"wrote {len(files)} files to {args.out}")
     elif args.command == "expression-mix":
         from .animation.jobs import write_expression_mix
 

@@ -88,13 +88,15 @@ def page() -> None:
     z = stats.z(face.fdps) if c is None else c.z_before
     if c is not None:
         with summary:
-            m1, m2, m3 = st.columns(3)
+            m1, m2, m3, m4 = st.columns(4)
             m1.metric("Distinctiveness (SD)", f"{np.linalg.norm(c.z_before):.2f} → {c.distinctiveness:.2f}",
                       help="Length of the face's proportions vector, in population standard deviations.")
             m2.metric("Mahalanobis distance", f"{face.mahalanobis:.2f} → {made.mahalanobis:.2f}",
                       help="Distance from the mean face in the feature-point model: how unusual the face is.")
             m3.metric("Flipped triangles", f"{made.calibration.folds_left}",
                       help="Triangles of the calibrated mesh turned inside out (0: a clean mesh).")
+            m4.metric("Skin inside eyes or teeth", f"{made.calibration.penetration_mm:.2f} mm",
+                      help="Deepest skin left inside a rigid part after the calibration pushed it out (0: none).")
     with pictures:
         left, right = st.columns(2)
         left.image(face.render("front", PREVIEW_SIZE, PREVIEW_ANTIALIAS), caption=f"before: {face.name}",
