@@ -134,7 +134,7 @@ def face_blendshapes(transfer, animator, scan_names: tuple[str, ...], scan_delta
     Returns
     -------
     names : list of str
-        ARKit names in Apple's order, then ``viseme_01`` ... ``viseme_14``.
+        ARKit names in the table's (alphabetical) order, then ``viseme_01`` ... ``viseme_14``.
     fields : (66, V, 3) float32
     """
     from .faps import load_visemes
