@@ -18,6 +18,8 @@ case "$job" in run|test) ;; *) echo "usage: bash scripts/quickstart.sh [run|test
 
 # --- 1. system packages ------------------------------------------------------
 packages=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libxrender1)
+# speech: espeak-ng (GPL-3.0-or-later), loaded at run time by studio/speech/tts.py
+packages+=(libespeak-ng1 espeak-ng-data)
 if [ "$job" = test ]; then
   packages+=(chromium)
   # Node.js runs the Khronos glTF validator on the exported GLBs

@@ -265,3 +265,13 @@ TONGUE_OUT_PAST_LIPS_MM = 10.0
 #: The tongue's thrust fades from full to nothing over this height (mm),
 #: centred on the lower lip, so the floor of the mouth stays behind the chin.
 TONGUE_OUT_FADE_MM = 8.0
+
+# --- speech (studio/speech/) -------------------------------------------------
+#: Speaking rates espeak-ng accepts (words per minute; its default is 175).
+SPEECH_MIN_RATE_WPM = 80
+SPEECH_MAX_RATE_WPM = 450
+#: Coarticulation (Cohen & Massaro dominance): a segment's dominance decays
+#: exponentially with a time constant of REACH x its length, at least
+#: MIN_SCALE (s): neighbours overlap, short sounds still reach their shape.
+COARTICULATION_REACH = 0.35
+COARTICULATION_MIN_SCALE_S = 0.025

@@ -1,0 +1,80 @@
+"""Visemes over time with coarticulation: Cohen & Massaro's dominance model.
+
+Each phoneme segment pulls the mouth towards its viseme's FAP values with a
+dominance that peaks at the segment's centre and decays exponentially away
+from it, over a time scale that grows with the segment's length. A frame's
+low-level FAP values are the dominance-weighted mean of the segments'
+targets (pauses target the rest pose), so the mouth glides between visemes
+instead of stepping, and a strongly dominant sound (the lips closing on p,
+b, m) wins over weaker neighbours. Transparent sounds (h) have no target:
+their time belongs to the neighbours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..constants import COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH
+from .phonemes import IGNORED, TRANSPARENT, PhonemeTable
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A phoneme's part in the mouth's motion."""
+
+    viseme: int  #: 0 (rest) or 1-14
+    start: float  #: s
+    end: float  #: s
+
+    @property
+    def centre(self) -> float:
+        return 0.5 * (self.start + self.end)
+
+
+def segments(phonemes, sample_rate: int, table: PhonemeTable) -> list[Segment]:
+    """The segments of a phoneme sequence (``tts.Phoneme``), in seconds;
+    transparent and ignored phonemes are dropped."""
+    out = []
+    for p in phonemes:
+        v = table.viseme(p.symbol)
+        if v in (TRANSPARENT, IGNORED):
+            continue
+        out.append(Segment(v, p.start / sample_rate, p.end / sample_rate))
+    return out
+
+
+def dominance(segs: list[Segment], times: np.ndarray, table: PhonemeTable) -> np.ndarray:
+    """(S, T) dominance of each segment at each time.
+
+    D_s(t) = alpha_v exp(-|t - c_s| / tau_s), tau_s = max(REACH * length_s,
+    MIN_SCALE): alpha from the table, per viseme.
+    """
+    if not segs:
+        return np.zeros((0, len(times)))
+    c = np.array([s.centre for s in segs])
+    tau = np.maximum(COARTICULATION_REACH * np.array([s.end - s.start for s in segs]), COARTICULATION_MIN_SCALE_S)
+    alpha = np.array([table.dominance[s.viseme] for s in segs])
+    return alpha[:, None] * np.exp(-np.abs(times[None, :] - c[:, None]) / tau[:, None])
+
+
+def viseme_weights(segs: list[Segment], times: np.ndarray, table: PhonemeTable) -> np.ndarray:
+    """(S, T) each segment's share of the mouth at each time (columns sum to 1)."""
+    d = dominance(segs, times, table)
+    total = d.sum(axis=0, keepdims=True)
+    return np.divide(d, total, out=np.zeros_like(d), where=total > 0)
+
+
+def mouth_track(segs: list[Segment], times: np.ndarray, table: PhonemeTable,
+                targets: dict[int, np.ndarray]) -> np.ndarray:
+    """(T, F) low-level FAP values of the mouth at each time.
+
+    ``targets``: viseme number (1-14) -> its FAP values (F,); the rest pose
+    (0) is all zeros.
+    """
+    w = viseme_weights(segs, times, table)
+    width = len(next(iter(targets.values())))
+    rows = np.array([targets[s.viseme] if s.viseme else np.zeros(width) for s in segs]) if segs \
+        else np.zeros((0, width))
+    return w.T @ rows

@@ -1,0 +1,74 @@
+"""espeak-ng phonemes to MPEG-4 visemes (``generic_face/phonemes.toml``)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+from ..errors import DataFileError
+from ..io.datafile import load_versioned_toml, require
+from ..paths import generic_face_dir
+
+FILE_NAME = "phonemes.toml"
+#: What :meth:`PhonemeTable.viseme` gives for silence and for a sound that takes its neighbours' shape.
+PAUSE, TRANSPARENT, IGNORED = 0, -1, -2
+
+
+@dataclass(frozen=True)
+class PhonemeTable:
+    """The phoneme-to-viseme rules."""
+
+    pause: frozenset[str]
+    transparent: frozenset[str]
+    ignore: re.Pattern
+    prefixes: tuple[tuple[str, int], ...]  #: longest first
+    dominance: dict[int, float]  #: viseme (0 = rest) -> relative dominance
+
+    def viseme(self, symbol: str) -> int:
+        """1-14, :data:`PAUSE`, :data:`TRANSPARENT` (no shape of its own, or not
+        known: the neighbours' shape is the safe guess) or :data:`IGNORED`."""
+        if symbol in self.pause:
+            return PAUSE
+        if self.ignore.match(symbol):
+            return IGNORED
+        if symbol in self.transparent:
+            return TRANSPARENT
+        for prefix, number in self.prefixes:
+            if symbol.startswith(prefix):
+                return number
+        return TRANSPARENT
+
+    def known(self, symbol: str) -> bool:
+        """Whether a rule of the table names this symbol (else it is taken as transparent)."""
+        return (symbol in self.pause or symbol in self.transparent or bool(self.ignore.match(symbol))
+                or any(symbol.startswith(p) for p, _ in self.prefixes))
+
+
+def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
+    """Validate the table (visemes 1-14, dominance for 0-14)."""
+    prefixes = require(doc, "prefix", dict, where)
+    for p, n in prefixes.items():
+        if not isinstance(n, int) or not 1 <= n <= 14:
+            raise DataFileError(f"{where}: prefix {p!r} maps to {n!r}; visemes are 1..14")
+    dom = require(doc, "dominance", dict, where)
+    try:
+        dominance = {int(k): float(v) for k, v in dom.items()}
+    except ValueError:
+        raise DataFileError(f"{where}: dominance keys are viseme numbers 0..14") from None
+    if sorted(dominance) != list(range(15)) or min(dominance.values()) <= 0:
+        raise DataFileError(f"{where}: dominance must give a positive value for each of 0..14")
+    try:
+        ignore = re.compile(require(doc, "ignore_pattern", str, where))
+    except re.error as exc:
+        raise DataFileError(f"{where}: ignore_pattern: {exc}") from None
+    return PhonemeTable(pause=frozenset(require(doc, "pause", list, where)),
+                        transparent=frozenset(require(doc, "transparent", list, where)), ignore=ignore,
+                        prefixes=tuple(sorted(prefixes.items(), key=lambda kv: -len(kv[0]))), dominance=dominance)
+
+
+@lru_cache(maxsize=2)
+def load_phoneme_table(path: str | None = None) -> PhonemeTable:
+    source = Path(path) if path else generic_face_dir() / FILE_NAME
+    return parse_phoneme_table(load_versioned_toml(source), source.name)
