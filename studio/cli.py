@@ -164,6 +164,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--antialias", action="store_true",
                    help="4x multisampled frames: smoother edges, about half the speed")
 
+    p = sub.add_parser("speak", help="a face saying a text: video with sound, FAP track, animated GLB")
+    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
+    p.add_argument("text", nargs="?", help="what to say (UTF-8); or --text-file")
+    p.add_argument("--text-file", help="read the text from a UTF-8 file ('-': standard input)")
+    p.add_argument("--out", action="append", required=True,
+                   help="clip.mp4 (H.264 + AAC), clip.gif, speech.wav, track.fap or clip.glb; repeat for several")
+    p.add_argument("--voice", default="en-us", help="espeak-ng voice: a language code (en-us, de, fr, ...)")
+    p.add_argument("--rate", type=_number, default=175, help="words per minute (default 175)")
+    p.add_argument("--expression", default=None, help="held while speaking, name:intensity 0..63 (e.g. joy:30)")
+    p.add_argument("--fps", type=_number, default=30, help="frames per second (default 30)")
+    p.add_argument("--size", type=_positive_int, default=512, help="frame size in pixels (default 512)")
+    p.add_argument("--view", default="front", help="front, three_quarter or profile")
+    p.add_argument("--seed", type=_positive_int, default=0, help="blinks and head motion (default 0)")
+    p.add_argument("--list-voices", action="store_true", help="list espeak-ng's voices and stop")
+
     p = sub.add_parser("fit-muscles", help="fit the muscles to the ICT action-unit scans and print the table")
     p.add_argument("--write", action="store_true", help="also rewrite generic_face/au_presets.toml")
 
@@ -311,6 +326,27 @@ def run(args: argparse.Namespace) -> int:
                                        progress=_progress_bar_frames, warn=_warn, trajectory_path=args.trajectory,
                                        antialias=args.antialias)
         print(f"wrote {path} ({frames} frames)")
+    elif args.command == "speak":
+        if args.list_voices:
+            from .speech.tts import voices
+
+            for v in voices():
+                print(f"{(v.languages or ('',))[0]:16s} {v.identifier:28s} {v.name}")
+            return 0
+        from .speech.clip import write_speech
+
+        if (args.text is None) == (args.text_file is None):
+            raise StudioError("give the text or --text-file, not both")
+        text = args.text
+        if args.text_file is not None:
+            try:
+                text = sys.stdin.buffer.read() if args.text_file == "-" else Path(args.text_file).read_bytes()
+            except OSError as exc:
+                raise StudioError(f"cannot read {args.text_file}: {exc.strerror or exc}") from None
+        clip = write_speech(studio, args.face, text, args.out, args.voice, args.rate, args.expression, args.fps,
+                            args.size, args.view, args.seed, progress=_progress_bar_frames)
+        print(f"{clip.duration:.2f} s of speech, {clip.phonemes} phonemes, {clip.frames} frames; wrote "
+              + ", ".join(str(p) for p in clip.files))
     elif args.command == "fit-muscles":
         from .animation.fit import fit_action_units, fit_table, presets_document
         from .io.atomic import write_bytes_atomic

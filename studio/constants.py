@@ -275,3 +275,15 @@ SPEECH_MAX_RATE_WPM = 450
 #: MIN_SCALE (s): neighbours overlap, short sounds still reach their shape.
 COARTICULATION_REACH = 0.35
 COARTICULATION_MIN_SCALE_S = 0.025
+#: Blinks while speaking: intervals drawn uniformly in this range (s), each
+#: blink closing over CLOSE_S and opening over OPEN_S (a real blink's ~100
+#: and ~150 ms); the upper lids take this share of the closure (IRISD: the
+#: top and bottom FAPs summing to 1024 close the eye).
+SPEECH_BLINK_INTERVAL_S = (2.0, 6.0)
+SPEECH_BLINK_CLOSE_S = 0.1
+SPEECH_BLINK_OPEN_S = 0.15
+SPEECH_BLINK_UPPER_SHARE = 0.8
+#: Slight head motion: smooth noise of this SD per axis (pitch, yaw, roll, in
+#: degrees), with components slower than this period (s).
+SPEECH_HEAD_SD_DEG = (1.2, 1.5, 0.6)
+SPEECH_HEAD_PERIOD_S = 1.5
