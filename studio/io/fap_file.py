@@ -162,7 +162,8 @@ def fap_text(track: FapTrack) -> str:
     used[1] = bool(track.expressions.any())
     used[2:] = np.any(track.values[:, 3:] != 0, axis=0)
     mask_line = " ".join("1" if u else "0" for u in used)
-    out = ["# written by Face Studio", f"{track.version} {track.name} {track.fps:g} {len(track)}"]
+    name = "_".join(str(track.name).split()) or "face-studio"  # one header field
+    out = ["# written by Face Studio", f"{track.version} {name} {track.fps:g} {len(track)}"]
     for f in range(len(track)):
         out.append(mask_line)
         row = [str(f)]

@@ -115,8 +115,11 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     animator = face.animator
     written = []
     with tempfile.TemporaryDirectory() as tmp:
+        # the clip's sound: padded with silence to the end of the last frame, so
+        # the two streams are of one length
         wav = Path(tmp) / "speech.wav"
-        write_wav(wav, speech.audio, speech.sample_rate)
+        padded = int(round(len(track) * speech.sample_rate / fps))
+        write_wav(wav, np.pad(speech.audio, (0, max(padded - len(speech.audio), 0))), speech.sample_rate)
         for p in paths:
             suffix = p.suffix.lower()
             if suffix == ".wav":

@@ -100,5 +100,5 @@ def speech_track(phonemes, sample_rate: int, duration: float, fps: float, viseme
     if style.expression is not None:
         number, intensity = style.expression
         track.expressions[:] = (int(number), int(intensity), 0, 0)
-    track.name = "face-studio speech"
+    track.name = "face-studio-speech"
     return track

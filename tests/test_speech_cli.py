@@ -1,0 +1,118 @@
+"""``face-studio speak``: clips with sound, the FAP track, bad input (issue 7, in progress)."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+
+from studio.cli import main
+from studio.io.fap_file import read_fap
+
+from test_speech import needs_espeak
+
+pytestmark = [needs_espeak, pytest.mark.render]
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def face_file(studio, tmp_path_factory):
+    face = studio.random_faces(1, seed=4, sigma=2.0)[0]
+    folder = tmp_path_factory.mktemp("speaker")
+    face.save(folder, ("fdp",))
+    return folder / f"{face.name}.fdp.json"
+
+
+def _decode(path, *args) -> bytes:
+    import imageio_ffmpeg
+
+    return subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-i", str(path), *args, "-"],
+                          capture_output=True, check=True).stdout
+
+
+def _streams(path, size):
+    """Decoded video frame count and audio sample count (22050 Hz mono) of an MP4."""
+    video = _decode(path, "-map", "0:v", "-f", "rawvideo", "-pix_fmt", "gray")
+    assert len(video) % (size * size) == 0
+    audio = _decode(path, "-map", "0:a", "-f", "s16le", "-ac", "1", "-ar", "22050")
+    return len(video) // (size * size), len(audio) // 2
+
+
+def test_speak_writes_a_clip_with_sound_and_its_track(capsys, tmp_path, face_file):
+    outs = [tmp_path / "c.mp4", tmp_path / "c.fap", tmp_path / "c.wav"]
+    code, out, err = run(capsys, "speak", face_file, "Hello there, my friend. Papa bought a map.",
+                         *[a for o in outs for a in ("--out", o)], "--size", "96", "--expression", "joy:30")
+    assert code == 0, err
+    assert all(o.is_file() for o in outs) and "phonemes" in out
+    frames, samples = _streams(tmp_path / "c.mp4", 96)
+    # the streams last as long as each other within one frame
+    assert abs(frames / 30.0 - samples / 22050.0) <= 1.0 / 30.0 + 1e-6
+    track = read_fap(tmp_path / "c.fap")
+    assert len(track) == frames and (track.expressions[:, :2] == (1, 30)).all()
+    assert track.values[:, 3].max() > 100  # the jaw opens for the vowels
+
+
+@pytest.mark.parametrize("args, message", [
+    (["", "--out", "c.mp4"], "text is empty"), (["hi", "--out", "c.avi"], "use .mp4"),
+    (["hi", "--out", "c.mp4", "--voice", "xx-nowhere"], "unknown voice"),
+    (["hi", "--out", "c.mp4", "--expression", "smirk:20"], "unknown expression"),
+    (["hi", "--out", "c.mp4", "--expression", "joy:99"], "0..63"),
+    (["hi", "--out", "c.mp4", "--rate", "5"], "words per minute"),
+    (["hi", "--out", "c.mp4", "--fps", "0"], "fps must be"),
+    (["hi", "--out", "c.mp4", "--out", "c.mp4"], "twice")])
+def test_speak_bad_input_writes_nothing(capsys, tmp_path, face_file, args, message):
+    code, _, err = run(capsys, "speak", face_file, *[tmp_path / a if a.startswith("c.") else a for a in args])
+    assert code == 2 and message in err and err.count("\n") == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_speak_text_that_is_not_utf8(capsys, tmp_path, face_file):
+    bad = tmp_path / "t.txt"
+    bad.write_bytes(b"caf\xe9 au lait")
+    code, _, err = run(capsys, "speak", face_file, "--text-file", bad, "--out", tmp_path / "c.fap")
+    assert code == 2 and "not valid UTF-8" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.txt"]
+
+
+def test_speak_lists_voices(capsys, face_file):
+    code, out, _ = run(capsys, "speak", face_file, "--out", "x.mp4", "--list-voices")
+    assert code == 0 and "gmw/en-US" in out and len(out.splitlines()) > 50
+
+
+def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
+    """At each p/b/m centre the inner lips meet; at open vowels the jaw opens."""
+    from studio.animation.faps import FapFrame, load_visemes
+    from studio.speech.coarticulation import mouth_track, segments
+    from studio.speech.phonemes import load_phoneme_table
+    from studio.speech.tts import synthesize
+
+    face = studio.load_face(face_file)
+    an, fdps = face.animator, studio.feature_points
+    table = load_phoneme_table()
+    s = synthesize("Papa bought a map. Bob may be mobile. Father parks the car.", "en-us")
+    segs = segments(s.phonemes, s.sample_rate, table)
+    visemes = load_visemes()
+    up, low = fdps.index("2.2"), fdps.index("2.3")
+    ref = FapFrame.neutral()
+    ref.values = visemes[10]
+    full_jaw = an.faps.state(ref).jaw_open
+    checked = {1: 0, 10: 0}
+    for g in segs:
+        if g.viseme not in checked:
+            continue
+        frame = FapFrame.neutral()
+        frame.values = mouth_track(segs, np.array([g.centre]), table, visemes)[0]
+        state = an.faps.state(frame)
+        p = fdps.positions(an.rig.deform(state))
+        if g.viseme == 1:
+            assert p[up, 1] - p[low, 1] < 1.0
+        else:
+            assert state.jaw_open >= 0.6 * full_jaw
+        checked[g.viseme] += 1
+    assert checked[1] >= 8 and checked[10] >= 3
