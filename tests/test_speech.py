@@ -94,10 +94,14 @@ def test_phoneme_rules():
 
 
 def test_phoneme_table_is_checked():
+    each = {str(k): 1.0 for k in range(15)}
     good = {"pause": ["_"], "transparent": ["h"], "ignore_pattern": "^\\(", "prefix": {"p": 1},
-            "dominance": {str(k): 1.0 for k in range(15)}}
+            "jaw_faps": [3], "dominance": {"lips": each, "jaw": each}}
     assert parse_phoneme_table(good).viseme("p") == 1
-    for change, message in [({"prefix": {"p": 15}}, "visemes are 1..14"), ({"dominance": {"0": 1.0}}, "each of 0..14"),
+    for change, message in [({"prefix": {"p": 15}}, "visemes are 1..14"),
+                            ({"dominance": {"lips": each, "jaw": {"0": 1.0}}}, "jaw must give a positive value"),
+                            ({"dominance": {"lips": each}}, "dominance.jaw is missing"),
+                            ({"jaw_faps": [99]}, "jaw_faps"),
                             ({"ignore_pattern": "("}, "ignore_pattern"), ({"prefix": None}, "prefix")]:
         doc = dict(good, **change)
         if change.get("prefix", 0) is None:

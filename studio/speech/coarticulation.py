@@ -6,7 +6,8 @@ from it, over a time scale that grows with the segment's length. A frame's
 low-level FAP values are the dominance-weighted mean of the segments'
 targets (pauses target the rest pose), so the mouth glides between visemes
 instead of stepping, and a strongly dominant sound (the lips closing on p,
-b, m) wins over weaker neighbours. Transparent sounds (h) have no target:
+b, m) wins over weaker neighbours. The jaw and the lips blend separately,
+each with its own dominances. Transparent sounds (h) have no target:
 their time belongs to the neighbours.
 """
 
@@ -45,23 +46,24 @@ def segments(phonemes, sample_rate: int, table: PhonemeTable) -> list[Segment]:
     return out
 
 
-def dominance(segs: list[Segment], times: np.ndarray, table: PhonemeTable) -> np.ndarray:
-    """(S, T) dominance of each segment at each time.
+def dominance(segs: list[Segment], times: np.ndarray, table: PhonemeTable, articulator: str = "lips") -> np.ndarray:
+    """(S, T) dominance of each segment at each time, for one articulator.
 
     D_s(t) = alpha_v exp(-|t - c_s| / tau_s), tau_s = max(REACH * length_s,
-    MIN_SCALE): alpha from the table, per viseme.
+    MIN_SCALE): alpha from the table, per viseme and articulator.
     """
     if not segs:
         return np.zeros((0, len(times)))
     c = np.array([s.centre for s in segs])
     tau = np.maximum(COARTICULATION_REACH * np.array([s.end - s.start for s in segs]), COARTICULATION_MIN_SCALE_S)
-    alpha = np.array([table.dominance[s.viseme] for s in segs])
+    alpha = np.array([table.dominance[articulator][s.viseme] for s in segs])
     return alpha[:, None] * np.exp(-np.abs(times[None, :] - c[:, None]) / tau[:, None])
 
 
-def viseme_weights(segs: list[Segment], times: np.ndarray, table: PhonemeTable) -> np.ndarray:
-    """(S, T) each segment's share of the mouth at each time (columns sum to 1)."""
-    d = dominance(segs, times, table)
+def viseme_weights(segs: list[Segment], times: np.ndarray, table: PhonemeTable, articulator: str = "lips"
+                   ) -> np.ndarray:
+    """(S, T) each segment's share of one articulator at each time (columns sum to 1)."""
+    d = dominance(segs, times, table, articulator)
     total = d.sum(axis=0, keepdims=True)
     return np.divide(d, total, out=np.zeros_like(d), where=total > 0)
 
@@ -70,11 +72,15 @@ def mouth_track(segs: list[Segment], times: np.ndarray, table: PhonemeTable,
                 targets: dict[int, np.ndarray]) -> np.ndarray:
     """(T, F) low-level FAP values of the mouth at each time.
 
-    ``targets``: viseme number (1-14) -> its FAP values (F,); the rest pose
-    (0) is all zeros.
+    ``targets``: viseme number (1-14) -> its FAP values (F,) by FAP number;
+    the rest pose (0) is all zeros. The jaw's FAPs blend with the jaw's
+    dominance, the others with the lips'.
     """
-    w = viseme_weights(segs, times, table)
     width = len(next(iter(targets.values())))
-    rows = np.array([targets[s.viseme] if s.viseme else np.zeros(width) for s in segs]) if segs \
-        else np.zeros((0, width))
-    return w.T @ rows
+    if not segs:
+        return np.zeros((len(times), width))
+    rows = np.array([targets[s.viseme] if s.viseme else np.zeros(width) for s in segs])
+    out = viseme_weights(segs, times, table, "lips").T @ rows
+    jaw = list(table.jaw_faps)
+    out[:, jaw] = viseme_weights(segs, times, table, "jaw").T @ rows[:, jaw]
+    return out

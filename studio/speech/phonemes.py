@@ -24,7 +24,8 @@ class PhonemeTable:
     transparent: frozenset[str]
     ignore: re.Pattern
     prefixes: tuple[tuple[str, int], ...]  #: longest first
-    dominance: dict[int, float]  #: viseme (0 = rest) -> relative dominance
+    dominance: dict[str, dict[int, float]]  #: articulator ("lips", "jaw") -> viseme (0 = rest) -> dominance
+    jaw_faps: tuple[int, ...]  #: the FAPs the jaw's dominance blends (the lips' blend the others)
 
     def viseme(self, symbol: str) -> int:
         """1-14, :data:`PAUSE`, :data:`TRANSPARENT` (no shape of its own, or not
@@ -47,25 +48,35 @@ class PhonemeTable:
 
 
 def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
-    """Validate the table (visemes 1-14, dominance for 0-14)."""
+    """Validate the table (visemes 1-14, each articulator's dominance for 0-14)."""
     prefixes = require(doc, "prefix", dict, where)
     for p, n in prefixes.items():
         if not isinstance(n, int) or not 1 <= n <= 14:
             raise DataFileError(f"{where}: prefix {p!r} maps to {n!r}; visemes are 1..14")
     dom = require(doc, "dominance", dict, where)
-    try:
-        dominance = {int(k): float(v) for k, v in dom.items()}
-    except ValueError:
-        raise DataFileError(f"{where}: dominance keys are viseme numbers 0..14") from None
-    if sorted(dominance) != list(range(15)) or min(dominance.values()) <= 0:
-        raise DataFileError(f"{where}: dominance must give a positive value for each of 0..14")
+    dominance = {}
+    for articulator in ("lips", "jaw"):
+        table = dom.get(articulator)
+        if not isinstance(table, dict):
+            raise DataFileError(f"{where}: dominance.{articulator} is missing")
+        try:
+            values = {int(k): float(v) for k, v in table.items()}
+        except (TypeError, ValueError):
+            raise DataFileError(f"{where}: dominance.{articulator}: keys are viseme numbers 0..14") from None
+        if sorted(values) != list(range(15)) or not all(v > 0 for v in values.values()):
+            raise DataFileError(f"{where}: dominance.{articulator} must give a positive value for each of 0..14")
+        dominance[articulator] = values
+    jaw = require(doc, "jaw_faps", list, where)
+    if not all(isinstance(n, int) and 3 <= n <= 68 for n in jaw):
+        raise DataFileError(f"{where}: jaw_faps are low-level FAP numbers 3..68")
     try:
         ignore = re.compile(require(doc, "ignore_pattern", str, where))
     except re.error as exc:
         raise DataFileError(f"{where}: ignore_pattern: {exc}") from None
     return PhonemeTable(pause=frozenset(require(doc, "pause", list, where)),
                         transparent=frozenset(require(doc, "transparent", list, where)), ignore=ignore,
-                        prefixes=tuple(sorted(prefixes.items(), key=lambda kv: -len(kv[0]))), dominance=dominance)
+                        prefixes=tuple(sorted(prefixes.items(), key=lambda kv: -len(kv[0]))), dominance=dominance,
+                        jaw_faps=tuple(jaw))
 
 
 @lru_cache(maxsize=2)

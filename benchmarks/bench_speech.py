@@ -1,0 +1,136 @@
+"""Speech clips: sync, articulation and speed (issue 7, in progress).
+
+    .venv/bin/python benchmarks/bench_speech.py
+
+- sync: every viseme's peak weight against its phoneme's centre (frames at
+  30 fps), and the MP4's video and audio stream lengths;
+- articulation: the inner lips' gap at each p/b/m centre, the jaw at each
+  open vowel (/A:/, /a/, ...) against viseme 10 alone, and over a 30-second
+  paragraph the Pearson correlation of the mouth's opening with the audio's
+  energy (RMS over each frame's 1/30 s, centred on the frame);
+- speed: 10 s of speech at 30 fps rendered and encoded to MP4 at 512² and at
+  256² (the preview), from the FDP file to the closed file;
+- memory: a 10,000-character text to a .fap track, and the process's peak
+  resident memory.
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from report import print_table
+
+PARAGRAPH = ("The studio makes faces from the statistics of real people. Each face is described by eighty four "
+             "feature points, and a generic head is bent to fit them. Muscles pull on the skin, the jaw turns, the "
+             "eyes blink, and the lips shape every sound. Give it a line of text, and it speaks with its own "
+             "voice, in time with the sound. Caricatures, expressions and whole crowds of people come from the "
+             "same model. It runs on an ordinary computer, without a graphics card, and everything it makes can "
+             "be taken into other tools.")
+TEN_SECONDS = ("Good morning. My name is Face Studio, and I was made from the statistics of real faces. "
+               "Papa bought a map of the moon, and we will go there by boat.")
+
+
+def _frames_and_samples(path: Path, size: int) -> tuple[int, int]:
+    import imageio_ffmpeg
+
+    def decode(*args):
+        return subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-i", str(path), *args, "-"],
+                              capture_output=True, check=True).stdout
+
+    video = decode("-map", "0:v", "-f", "rawvideo", "-pix_fmt", "gray")
+    audio = decode("-map", "0:a", "-f", "s16le", "-ac", "1", "-ar", "22050")
+    return len(video) // (size * size), len(audio) // 2
+
+
+def main() -> None:
+    from studio.animation.faps import FapFrame, load_visemes
+    from studio.speech.clip import write_speech
+    from studio.speech.coarticulation import mouth_track, segments, viseme_weights
+    from studio.speech.phonemes import load_phoneme_table
+    from studio.speech.track import SpeechStyle, speech_track
+    from studio.speech.tts import synthesize
+    from studio.studio import Studio
+
+    print(f"Face Studio speech benchmark - {platform.node()}, Python {platform.python_version()}")
+    studio = Studio()
+    folder = Path(tempfile.mkdtemp())
+    face = studio.random_faces(1, seed=4, sigma=2.0)[0]
+    face.save(folder, ("fdp",))
+    face_file = folder / f"{face.name}.fdp.json"
+    an, fdps, table, visemes = face.animator, studio.feature_points, load_phoneme_table(), load_visemes()
+    fps = 30.0
+    rows = []
+
+    # sync and articulation over the paragraph
+    s = synthesize(PARAGRAPH, "en-us")
+    segs = segments(s.phonemes, s.sample_rate, table)
+    times = np.arange(int(np.ceil(s.duration * fps))) / fps
+    w = viseme_weights(segs, times, table)
+    offsets = [abs(times[np.argmax(w[k])] - g.centre) * fps for k, g in enumerate(segs) if g.viseme]
+    rows.append((f"viseme peak - phoneme centre, {len(offsets)} phonemes (max; median)",
+                 f"{max(offsets):.2f}; {np.median(offsets):.2f} fr", "<= 1 frame", f"{max(offsets):.2f}"))
+    sel = fdps.selector[[fdps.index("2.2"), fdps.index("2.3")]]
+    ref = FapFrame.neutral()
+    ref.values = visemes[10]
+    full_jaw = an.faps.state(ref).jaw_open
+    gaps, jaws = [], []
+    for g in segs:
+        if g.viseme in (1, 10):
+            frame = FapFrame.neutral()
+            frame.values = mouth_track(segs, np.array([g.centre]), table, visemes)[0]
+            st = an.faps.state(frame)
+            if g.viseme == 1:
+                p = sel @ an.rig.deform(st)
+                gaps.append(p[0, 1] - p[1, 1])
+            else:
+                jaws.append(st.jaw_open / full_jaw)
+    rows.append((f"lip gap at p/b/m centres, {len(gaps)} (max)", f"{max(gaps):.2f} mm", "< 1 mm", f"{max(gaps):.2f}"))
+    rows.append((f"jaw at open vowels / viseme 10 alone, {len(jaws)} (min)", f"{min(jaws):.2f}", ">= 0.60",
+                 f"{min(jaws) / 0.6:.2f}"))
+    track = speech_track(s.phonemes, s.sample_rate, s.duration, fps, visemes, SpeechStyle(blinks=False,
+                                                                                          head_motion=False))
+    opening = np.array([float(np.diff((sel @ an.rig.deform(st))[::-1, 1])[0]) for st in an.states(track)])
+    a = s.audio.astype(np.float64)
+    hop = s.sample_rate / fps
+    energy = np.array([np.sqrt(np.mean(a[max(int((k - 0.5) * hop), 0):max(int((k + 0.5) * hop), 1)] ** 2))
+                       for k in range(len(track))])
+    r = float(np.corrcoef(opening, energy)[0, 1])
+    rows.append((f"mouth opening ~ audio energy over {s.duration:.0f} s (Pearson r)", f"{r:.3f}", ">= 0.5",
+                 f"{r / 0.5:.2f}"))
+
+    # speed: 10 s of speech to MP4
+    ten = synthesize(TEN_SECONDS, "en-us")
+    for size, target in ((512, 15.0), (256, 5.0)):
+        out = folder / f"s{size}.mp4"
+        t = time.perf_counter()
+        clip = write_speech(studio, face_file, TEN_SECONDS, [out], size=size)
+        took = time.perf_counter() - t
+        frames, samples = _frames_and_samples(out, size)
+        scaled = took * 10.0 / clip.duration
+        rows.append((f"{size}²: {clip.duration:.1f} s of speech to MP4 (per 10 s)", f"{scaled:.1f} s",
+                     f"<= {target:g} s", f"{scaled / target:.2f}"))
+        rows.append((f"{size}²: video vs audio stream length", f"{abs(frames / fps - samples / 22050) * fps:.2f} fr",
+                     "<= 1 frame", "-"))
+    del ten
+
+    # 10,000 characters to a .fap track
+    long_text = (PARAGRAPH + " ") * (10_000 // (len(PARAGRAPH) + 1) + 1)
+    long_text = long_text[:10_000]
+    t = time.perf_counter()
+    clip = write_speech(studio, face_file, long_text, [folder / "long.fap"])
+    took = time.perf_counter() - t
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rows.append((f"10,000 characters ({clip.duration / 60:.1f} min of speech) to .fap", f"{took:.1f} s", "-", "-"))
+    rows.append(("peak resident memory of the whole benchmark", f"{peak:.0f} MB", "-", "-"))
+    print_table(rows)
+
+
+if __name__ == "__main__":
+    main()
