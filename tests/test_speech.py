@@ -96,12 +96,12 @@ def test_phoneme_rules():
 def test_phoneme_table_is_checked():
     each = {str(k): 1.0 for k in range(15)}
     good = {"pause": ["_"], "transparent": ["h"], "ignore_pattern": "^\\(", "prefix": {"p": 1},
-            "jaw_faps": [3], "dominance": {"lips": each, "jaw": each}}
+            "jaw_faps": [3], "closing": [1], "dominance": {"lips": each, "jaw": each}}
     assert parse_phoneme_table(good).viseme("p") == 1
     for change, message in [({"prefix": {"p": 15}}, "visemes are 1..14"),
                             ({"dominance": {"lips": each, "jaw": {"0": 1.0}}}, "jaw must give a positive value"),
                             ({"dominance": {"lips": each}}, "dominance.jaw is missing"),
-                            ({"jaw_faps": [99]}, "jaw_faps"),
+                            ({"jaw_faps": [99]}, "jaw_faps"), ({"closing": [0]}, "closing"),
                             ({"ignore_pattern": "("}, "ignore_pattern"), ({"prefix": None}, "prefix")]:
         doc = dict(good, **change)
         if change.get("prefix", 0) is None:
@@ -112,7 +112,8 @@ def test_phoneme_table_is_checked():
 
 @needs_espeak
 def test_coarticulation_blends_and_peaks_at_the_centres():
-    from studio.speech.coarticulation import segments, viseme_weights
+    from studio.animation.faps import load_visemes
+    from studio.speech.coarticulation import mouth_track, segments, viseme_weights
     from studio.speech.tts import synthesize
 
     t = load_phoneme_table()
@@ -125,7 +126,9 @@ def test_coarticulation_blends_and_peaks_at_the_centres():
     # blended, not stepped: most frames mix several segments
     assert (w.max(axis=0) < 0.9).mean() > 0.3
     for k, g in enumerate(segs):
-        if g.viseme == 1:  # the lips close: p b m hold the mouth at their centre
-            assert viseme_weights(segs, np.array([g.centre]), t)[k, 0] > 0.9
+        if g.viseme == 1:  # p b m reach their full shape at their centre: the lips close
+            visemes = load_visemes()
+            np.testing.assert_allclose(mouth_track(segs, np.array([g.centre]), t, visemes)[0], visemes[1],
+                                       atol=1e-9)
         if g.viseme:
             assert abs(times[np.argmax(w[k])] - g.centre) <= 1.0 / fps + 1e-9

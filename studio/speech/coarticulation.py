@@ -7,7 +7,8 @@ low-level FAP values are the dominance-weighted mean of the segments'
 targets (pauses target the rest pose), so the mouth glides between visemes
 instead of stepping, and a strongly dominant sound (the lips closing on p,
 b, m) wins over weaker neighbours. The jaw and the lips blend separately,
-each with its own dominances. Transparent sounds (h) have no target:
+each with its own dominances. Closing sounds (p, b, m) are then made to
+reach their full shape at their centre: a closure is all or nothing. Transparent sounds (h) have no target:
 their time belongs to the neighbours.
 """
 
@@ -83,4 +84,13 @@ def mouth_track(segs: list[Segment], times: np.ndarray, table: PhonemeTable,
     out = viseme_weights(segs, times, table, "lips").T @ rows
     jaw = list(table.jaw_faps)
     out[:, jaw] = viseme_weights(segs, times, table, "jaw").T @ rows[:, jaw]
+    # closures: the lips must meet on p, b, m whatever the neighbours, so
+    # over each closing segment the mouth is drawn to its full shape, all the
+    # way at the centre (a raised cosine over the segment)
+    for s in segs:
+        if s.viseme in table.closing:
+            half = 0.5 * max(s.end - s.start, 2 * COARTICULATION_MIN_SCALE_S)
+            x = np.clip(np.abs(times - s.centre) / half, 0.0, 1.0)
+            c = 0.5 + 0.5 * np.cos(np.pi * x)
+            out = (1.0 - c)[:, None] * out + c[:, None] * targets[s.viseme][None, :]
     return out

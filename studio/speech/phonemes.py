@@ -26,6 +26,7 @@ class PhonemeTable:
     prefixes: tuple[tuple[str, int], ...]  #: longest first
     dominance: dict[str, dict[int, float]]  #: articulator ("lips", "jaw") -> viseme (0 = rest) -> dominance
     jaw_faps: tuple[int, ...]  #: the FAPs the jaw's dominance blends (the lips' blend the others)
+    closing: frozenset[int] = frozenset()  #: visemes that must reach their full shape at their centre
 
     def viseme(self, symbol: str) -> int:
         """1-14, :data:`PAUSE`, :data:`TRANSPARENT` (no shape of its own, or not
@@ -66,6 +67,9 @@ def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
         if sorted(values) != list(range(15)) or not all(v > 0 for v in values.values()):
             raise DataFileError(f"{where}: dominance.{articulator} must give a positive value for each of 0..14")
         dominance[articulator] = values
+    closing = require(doc, "closing", list, where)
+    if not all(isinstance(n, int) and 1 <= n <= 14 for n in closing):
+        raise DataFileError(f"{where}: closing lists viseme numbers 1..14")
     jaw = require(doc, "jaw_faps", list, where)
     if not all(isinstance(n, int) and 3 <= n <= 68 for n in jaw):
         raise DataFileError(f"{where}: jaw_faps are low-level FAP numbers 3..68")
@@ -76,7 +80,7 @@ def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
     return PhonemeTable(pause=frozenset(require(doc, "pause", list, where)),
                         transparent=frozenset(require(doc, "transparent", list, where)), ignore=ignore,
                         prefixes=tuple(sorted(prefixes.items(), key=lambda kv: -len(kv[0]))), dominance=dominance,
-                        jaw_faps=tuple(jaw))
+                        jaw_faps=tuple(jaw), closing=frozenset(closing))
 
 
 @lru_cache(maxsize=2)
