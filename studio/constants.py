@@ -287,3 +287,6 @@ SPEECH_BLINK_UPPER_SHARE = 0.8
 #: degrees), with components slower than this period (s).
 SPEECH_HEAD_SD_DEG = (1.2, 1.5, 0.6)
 SPEECH_HEAD_PERIOD_S = 1.5
+#: Longest text one clip takes (characters, about 1 minute of speech per
+#: 1,000): beyond it a clip is better made in parts.
+SPEECH_MAX_CHARS = 100_000

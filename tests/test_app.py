@@ -421,3 +421,25 @@ def test_expression_pieces(studio):
     data = expression._blendshape_glb(face)()
     doc = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
     assert doc["meshes"][0]["extras"]["targetNames"] == names and len(names) == 66
+
+
+def test_speech_page_waits_for_a_face_then_speaks():
+    from test_speech import HAVE_ESPEAK
+
+    if not HAVE_ESPEAK:
+        pytest.skip("libespeak-ng1 is not installed")
+    at = page_test("speech")
+    assert not at.exception and "No face yet" in at.info[0].value
+    at = _with_a_face("speech")
+    assert not at.exception and not at.get("video")  # nothing said yet
+    at.text_area(key="sp_text").set_value("Papa bought a map.").run()
+    at.button(key="sp_go").click().run()
+    assert not at.exception and not at.error
+    (video,) = at.get("video")
+    assert "phonemes" in at.caption[-1].value
+    labels = [d.label for d in at.get("download_button")]
+    assert labels == ["Video (MP4, H.264 + AAC)", "FAP track (.fap)"]
+    # a bad request is a message on the page, not a traceback
+    at.text_area(key="sp_text").set_value("   ").run()
+    at.button(key="sp_go").click().run()
+    assert not at.exception and "empty" in at.error[0].value

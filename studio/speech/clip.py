@@ -77,8 +77,8 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
 
     Parameters
     ----------
-    face_path : path
-        An FDP file from any generator.
+    face_path : path or Face
+        An FDP file from any generator, or a face.
     text : str or bytes (UTF-8)
     outs : list of path
         .mp4 (video and sound), .gif, .wav, .fap (the FAP track), .glb
@@ -106,7 +106,9 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
     speech = synthesize(text, voice, rate_wpm)
-    face = studio.load_face(face_path)
+    from ..face import Face
+
+    face = face_path if isinstance(face_path, Face) else studio.load_face(face_path)
     track = speech_track(speech.phonemes, speech.sample_rate, speech.duration, fps, load_visemes(),
                          SpeechStyle(expression=held, seed=seed))
     check_track(track, "speech track")

@@ -23,7 +23,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..constants import SPEECH_MAX_RATE_WPM, SPEECH_MIN_RATE_WPM
+from ..constants import SPEECH_MAX_CHARS, SPEECH_MAX_RATE_WPM, SPEECH_MIN_RATE_WPM
 from ..errors import StudioError
 
 log = logging.getLogger(__name__)
@@ -218,6 +218,9 @@ def check_text(text) -> str:
     text = text.replace("\0", " ")
     if not text.strip():
         raise StudioError("the text is empty: give something to say")
+    if len(text) > SPEECH_MAX_CHARS:
+        raise StudioError(f"the text has {len(text):,} characters; at most {SPEECH_MAX_CHARS:,} "
+                          f"(about {SPEECH_MAX_CHARS // 1000} minutes of speech) in one clip")
     return text
 
 

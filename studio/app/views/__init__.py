@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from . import caricature, export, expression, identikit, photo, random_faces
+from . import caricature, export, expression, identikit, photo, random_faces, speech
 
 
 @dataclass(frozen=True)
@@ -34,5 +34,6 @@ PAGES: tuple[PageSpec, ...] = (
     PageSpec("Photo", "photo", ":material/photo_camera:", photo.page),
     PageSpec("Caricature", "caricature", ":material/draw:", caricature.page),
     PageSpec("Expression", "expression", ":material/mood:", expression.page),
+    PageSpec("Speech", "speech", ":material/record_voice_over:", speech.page),
     PageSpec("Export", "export", ":material/download:", export.page),
 )
