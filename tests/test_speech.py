@@ -91,6 +91,7 @@ def test_phoneme_rules():
              "_": PAUSE, "_:": PAUSE, "h": TRANSPARENT, "(en)": IGNORED, "???": TRANSPARENT}
     assert {s: t.viseme(s) for s in cases} == cases
     assert not t.known("???") and t.known("tS;")
+    assert t.glide("aI") == (10, 12) and t.glide("aI3") == (10, 12) and t.glide("a") is None
 
 
 def test_phoneme_table_is_checked():
@@ -102,6 +103,7 @@ def test_phoneme_table_is_checked():
                             ({"dominance": {"lips": each, "jaw": {"0": 1.0}}}, "jaw must give a positive value"),
                             ({"dominance": {"lips": each}}, "dominance.jaw is missing"),
                             ({"jaw_faps": [99]}, "jaw_faps"), ({"closing": [0]}, "closing"),
+                            ({"diphthong": {"aI": [10]}}, "two visemes"),
                             ({"ignore_pattern": "("}, "ignore_pattern"), ({"prefix": None}, "prefix")]:
         doc = dict(good, **change)
         if change.get("prefix", 0) is None:

@@ -37,13 +37,19 @@ class Segment:
 
 def segments(phonemes, sample_rate: int, table: PhonemeTable) -> list[Segment]:
     """The segments of a phoneme sequence (``tts.Phoneme``), in seconds;
-    transparent and ignored phonemes are dropped."""
+    transparent and ignored phonemes are dropped, diphthongs split in two."""
     out = []
     for p in phonemes:
+        start, end = p.start / sample_rate, p.end / sample_rate
+        glide = table.glide(p.symbol)
+        if glide is not None:  # a diphthong: two halves, two targets
+            middle = 0.5 * (start + end)
+            out += [Segment(glide[0], start, middle), Segment(glide[1], middle, end)]
+            continue
         v = table.viseme(p.symbol)
         if v in (TRANSPARENT, IGNORED):
             continue
-        out.append(Segment(v, p.start / sample_rate, p.end / sample_rate))
+        out.append(Segment(v, start, end))
     return out
 
 

@@ -27,6 +27,7 @@ class PhonemeTable:
     dominance: dict[str, dict[int, float]]  #: articulator ("lips", "jaw") -> viseme (0 = rest) -> dominance
     jaw_faps: tuple[int, ...]  #: the FAPs the jaw's dominance blends (the lips' blend the others)
     closing: frozenset[int] = frozenset()  #: visemes that must reach their full shape at their centre
+    diphthongs: tuple[tuple[str, tuple[int, int]], ...] = ()  #: prefix -> (first half, second half), longest first
 
     def viseme(self, symbol: str) -> int:
         """1-14, :data:`PAUSE`, :data:`TRANSPARENT` (no shape of its own, or not
@@ -41,6 +42,13 @@ class PhonemeTable:
             if symbol.startswith(prefix):
                 return number
         return TRANSPARENT
+
+    def glide(self, symbol: str) -> tuple[int, int] | None:
+        """The two visemes of a gliding vowel (diphthong), or None."""
+        for prefix, pair in self.diphthongs:
+            if symbol.startswith(prefix):
+                return pair
+        return None
 
     def known(self, symbol: str) -> bool:
         """Whether a rule of the table names this symbol (else it is taken as transparent)."""
@@ -67,6 +75,11 @@ def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
         if sorted(values) != list(range(15)) or not all(v > 0 for v in values.values()):
             raise DataFileError(f"{where}: dominance.{articulator} must give a positive value for each of 0..14")
         dominance[articulator] = values
+    glides = doc.get("diphthong", {})
+    if not isinstance(glides, dict) or not all(
+            isinstance(v, list) and len(v) == 2 and all(isinstance(n, int) and 1 <= n <= 14 for n in v)
+            for v in glides.values()):
+        raise DataFileError(f"{where}: each diphthong maps to two visemes 1..14")
     closing = require(doc, "closing", list, where)
     if not all(isinstance(n, int) and 1 <= n <= 14 for n in closing):
         raise DataFileError(f"{where}: closing lists viseme numbers 1..14")
@@ -80,7 +93,9 @@ def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
     return PhonemeTable(pause=frozenset(require(doc, "pause", list, where)),
                         transparent=frozenset(require(doc, "transparent", list, where)), ignore=ignore,
                         prefixes=tuple(sorted(prefixes.items(), key=lambda kv: -len(kv[0]))), dominance=dominance,
-                        jaw_faps=tuple(jaw), closing=frozenset(closing))
+                        jaw_faps=tuple(jaw), closing=frozenset(closing),
+                        diphthongs=tuple(sorted(((k, (v[0], v[1])) for k, v in glides.items()),
+                                                key=lambda kv: -len(kv[0]))))
 
 
 @lru_cache(maxsize=2)
