@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/bench_speech.py
 
-- sync: every viseme's peak weight against its phoneme's centre (frames at
+- sync: every viseme's peak weight against its segment's centre (a phoneme, or a
+  diphthong's half; frames at
   30 fps), and the MP4's video and audio stream lengths;
 - articulation: the inner lips' gap at each p/b/m centre, the jaw at each
   open vowel (/A:/, /a/, ...) against viseme 10 alone, and over a 30-second
@@ -74,7 +75,7 @@ def main() -> None:
     times = np.arange(int(np.ceil(s.duration * fps))) / fps
     w = viseme_weights(segs, times, table)
     offsets = [abs(times[np.argmax(w[k])] - g.centre) * fps for k, g in enumerate(segs) if g.viseme]
-    rows.append((f"viseme peak - phoneme centre, {len(offsets)} phonemes (max; median)",
+    rows.append((f"viseme peak - segment centre, {len(offsets)} segments (max; median)",
                  f"{max(offsets):.2f}; {np.median(offsets):.2f} fr", "<= 1 frame", f"{max(offsets):.2f}"))
     sel = fdps.selector[[fdps.index("2.2"), fdps.index("2.3")]]
     ref = FapFrame.neutral()
