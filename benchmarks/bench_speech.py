@@ -2,9 +2,9 @@
 
     .venv/bin/python benchmarks/bench_speech.py
 
-- sync: every viseme's peak weight against its segment's centre (a phoneme, or a
-  diphthong's half; frames at
-  30 fps), and the MP4's video and audio stream lengths;
+- sync: every viseme's peak weight against its segment's centre (a phoneme,
+  or a diphthong's half; frames at 30 fps), and the MP4's video and audio
+  stream lengths;
 - articulation: the inner lips' gap at each p/b/m centre, the jaw at each
   open vowel (/A:/, /a/, ...) against viseme 10 alone, and over a 30-second
   paragraph the Pearson correlation of the mouth's opening with the audio's
