@@ -261,3 +261,28 @@ def test_expression_page_sliders_change_the_pictures(context, app_url, tmp_path)
     names = doc["meshes"][0]["extras"]["targetNames"]
     assert len(names) == 66 and names[:2] == ["browDownLeft", "browDownRight"] and "jawOpen" in names
     assert not page.get_by_text("Traceback").count()
+
+
+def test_speech_page_plays_a_clip_with_sound(context, app_url, tmp_path):
+    """Speak: a progress bar, then a playable MP4 with a video and an audio stream."""
+    from test_speech import HAVE_ESPEAK
+
+    if not HAVE_ESPEAK:
+        pytest.skip("libespeak-ng1 is not installed")
+    page = _to_page(context, app_url, "Speech")
+    page.get_by_role("button", name="Speak").wait_for(timeout=60_000)
+    page.get_by_label("Text").fill("Papa bought a map.")
+    page.get_by_role("button", name="Speak").click()
+    page.locator("video").wait_for(timeout=180_000)
+    # the browser decodes it: a duration as long as the speech
+    duration = page.wait_for_function(
+        "() => { const v = document.querySelector('video'); return v && v.readyState >= 1 && v.duration; }",
+        timeout=60_000).json_value()
+    assert 0.8 < duration < 3.0
+    with page.expect_download(timeout=60_000) as info:
+        page.get_by_role("button", name="Video (MP4, H.264 + AAC)").click()
+    path = tmp_path / "speech.mp4"
+    info.value.save_as(path)
+    data = path.read_bytes()
+    assert data[4:8] == b"ftyp" and b"mp4a" in data and b"avc1" in data
+    assert not page.get_by_text("Traceback").count()
