@@ -30,12 +30,12 @@ if TYPE_CHECKING:
 FORMATS = ("fdp", "obj", "glb", "ply", "png")
 
 
-def check_formats(formats) -> tuple[str, ...]:
-    """Validate a list of output formats."""
+def check_formats(formats, allowed: tuple[str, ...] = FORMATS) -> tuple[str, ...]:
+    """Validate a list of output formats (each one of ``allowed``, at least one)."""
     formats = tuple(dict.fromkeys(formats))
-    bad = [f for f in formats if f not in FORMATS]
+    bad = [f for f in formats if f not in allowed]
     if bad or not formats:
-        raise StudioError(f"formats must be chosen from {', '.join(FORMATS)}; got {', '.join(bad) or 'none'}")
+        raise StudioError(f"formats must be chosen from {', '.join(allowed)}; got {', '.join(bad) or 'none'}")
     return formats
 
 

@@ -29,6 +29,13 @@ def write_viseme(studio, face_path, viseme, amount: float, out, view: str = "fro
     return _write_pose(studio, face, face.animator.viseme(viseme, amount), out, view, size)
 
 
+def check_size(size) -> int:
+    """A clip's or picture's size in pixels, 64 to 2048."""
+    if not isinstance(size, int) or not 64 <= size <= 2048:
+        raise StudioError("size must be a whole number of pixels from 64 to 2048")
+    return size
+
+
 def _check_pose_output(out) -> Path:
     out = Path(out)
     if out.suffix.lower() not in (".png",) + MESH_SUFFIXES:
@@ -65,8 +72,7 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
     out = Path(out)
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
-    if not isinstance(size, int) or not 64 <= size <= 2048:
-        raise StudioError("size must be a whole number of pixels from 64 to 2048")
+    check_size(size)
     if (fap_path is None) == (trajectory_path is None):
         raise StudioError("give either a .fap file or a trajectory file")
     if fap_path is not None:
@@ -135,18 +141,15 @@ def write_expression_mix(studio, face_path, items, out, method: str = "displacem
     before anything is written; the folder appears whole or not at all.
     """
     from ..animation.expression_transfer import parse_mix
+    from ..face import check_formats
     from ..io.atomic import atomic_dir
     from ..io.mesh_export import write_glb, write_obj, write_ply
 
     weights = parse_mix(items)
     if method not in ("displacement", "muscles"):
         raise StudioError(f"method must be 'displacement' or 'muscles', not {method!r}")
-    formats = tuple(dict.fromkeys(formats))
-    bad = [f for f in formats if f not in MIX_FORMATS]
-    if bad or not formats:
-        raise StudioError(f"formats must be chosen from {', '.join(MIX_FORMATS)}; got {', '.join(bad) or 'none'}")
-    if not isinstance(size, int) or not 64 <= size <= 2048:
-        raise StudioError("size must be a whole number of pixels from 64 to 2048")
+    formats = check_formats(formats, MIX_FORMATS)
+    check_size(size)
     face = studio.load_face(face_path)
     stem = f"{face.name}_{mix_label(weights)}"
     vertices = face.expression_mix(weights, method)

@@ -89,6 +89,7 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
         ``progress(total)`` -> a bar with ``update(n)`` and ``close()``.
     """
     from ..animation.faps import check_track, load_visemes
+    from ..animation.jobs import check_size
     from ..render.renderer import VIEWS
     from .track import SpeechStyle, speech_track
     from .tts import synthesize
@@ -101,8 +102,7 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
         raise StudioError(f"fps must be a number, not {fps!r}") from None
     if not np.isfinite(fps) or not 1 <= fps <= 120:
         raise StudioError(f"fps must be 1 to 120, not {fps!r}")
-    if not isinstance(size, int) or not 64 <= size <= 2048:
-        raise StudioError("size must be a whole number of pixels from 64 to 2048")
+    check_size(size)
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
     speech = synthesize(text, voice, rate_wpm)
@@ -115,13 +115,17 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     for p in paths:
         prepare_output_dir(p.parent if str(p.parent) else ".")
     animator = face.animator
+    suffixes = {p.suffix.lower() for p in paths}
+    # the rig states, solved once for every animated output (about 1 kB a frame)
+    states = list(animator.states(track)) if suffixes & {".mp4", ".gif", ".glb"} else []
     written = []
     with tempfile.TemporaryDirectory() as tmp:
-        # the clip's sound: padded with silence to the end of the last frame, so
-        # the two streams are of one length
         wav = Path(tmp) / "speech.wav"
-        padded = int(round(len(track) * speech.sample_rate / fps))
-        write_wav(wav, np.pad(speech.audio, (0, max(padded - len(speech.audio), 0))), speech.sample_rate)
+        if ".mp4" in suffixes:
+            # the clip's sound: padded with silence to the end of the last frame,
+            # so the two streams are of one length
+            padded = int(round(len(track) * speech.sample_rate / fps))
+            write_wav(wav, np.pad(speech.audio, (0, max(padded - len(speech.audio), 0))), speech.sample_rate)
         for p in paths:
             suffix = p.suffix.lower()
             if suffix == ".wav":
@@ -134,14 +138,14 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
             elif suffix == ".glb":
                 from ..animation.gltf import write_animated_glb
 
-                write_animated_glb(p, animator, animator.states(track), fps, face.appearance)
+                write_animated_glb(p, animator, states, fps, face.appearance)
             else:
                 from ..io.video import write_clip
 
                 bar = progress(len(track)) if progress else None
 
                 def frames():
-                    for state in animator.states(track):
+                    for state in states:
                         yield face.render_vertices(animator.rig.deform(state), view, size, antialias=False)
                         if bar is not None:
                             bar.update(1)
