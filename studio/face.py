@@ -201,6 +201,14 @@ class Face:
         return self.studio.renderer.render(vertices, view, size, skin_color=a.skin_color, iris_color=a.iris_color,
                                            brow_thickness=a.eyebrow_thickness, **kwargs).color
 
+    def frame_sequence(self, view: str = "front", size: int = 512):
+        """A fast renderer of many poses of this face from one camera, with its
+        appearance: a :class:`~studio.render.sequence.FrameSequence` (a context manager)."""
+        a = self.appearance
+        colors = self._textured_colors if self.texture is not None else None
+        return self.studio.renderer.sequence(view, size, skin_color=a.skin_color, iris_color=a.iris_color,
+                                             brow_thickness=a.eyebrow_thickness, colors=colors)
+
     @cached_property
     def _textured_colors(self) -> np.ndarray:
         """(V, 3) sRGB: the painted colours, the face skin's from the texture."""

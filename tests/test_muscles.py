@@ -143,6 +143,36 @@ def test_jaw_opens_rigidly_about_the_tmj(rig, fdps):
     assert fdps.positions(v)[chin, 1] < fdps.positions(rig.rest)[chin, 1] - 15
 
 
+def test_head_turn_is_each_vertex_turned_by_its_share(rig, rng):
+    """The head's one-matrix fast path equals turning every vertex by its own
+    weighted angles about x, then y, then z (the neck blends to the body)."""
+    from studio.animation.rig import rotate_weighted
+
+    for _ in range(3):
+        st = rig.neutral()
+        st.head = rng.uniform(-0.2, 0.2, 3)
+        st.jaw_open = 0.1
+        v = rig.deform(st)
+        ref_state = rig.neutral()
+        ref_state.jaw_open = 0.1
+        ref = rig.deform(ref_state)
+        sel = np.flatnonzero(rig.head_weight > 0)
+        moved = ref[sel]
+        for axis, angle in zip(np.eye(3), st.head):
+            moved = rotate_weighted(moved, rig.head_pivot, axis, rig.head_weight[sel] * angle)
+        ref[sel] = moved
+        np.testing.assert_allclose(v, ref, atol=1e-9)
+    body = rig.head_weight == 0
+    assert body.any() and np.allclose(v[body], rig.rest[body])
+
+
+def test_joints_only_rig_has_the_full_rigs_jaw(mesh, rig):
+    light = FaceRig(mesh.vertices, build=False)
+    np.testing.assert_allclose(light.jaw_pivot, rig.jaw_pivot)
+    np.testing.assert_allclose(light.jaw_axis, rig.jaw_axis)
+    assert not hasattr(light, "basis")
+
+
 def test_eyes_turn_rigidly_and_lids_close(rig, fdps):
     st = rig.neutral()
     st.eye_yaw[:] = 0.3

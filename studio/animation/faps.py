@@ -16,12 +16,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from ..constants import FAP_LIMIT_AU, FAP_LIMIT_UNITS
 from ..errors import DataFileError, StudioError
 from ..io.datafile import load_versioned_toml, require
 from ..paths import generic_face_dir
+from .bounded import bounded_lstsq
 from .rig import FaceRig, RigState, rotate_weighted
 
 log = logging.getLogger(__name__)
@@ -254,6 +254,7 @@ class FapAnimator:
         self.lid_travel = np.array([table[1][np.searchsorted(table[0], 1.0)] for table in self._lid_tables])
         self._visemes = load_visemes()
         self._expr = {}
+        self._warm = None  # the last bounded solve (a hint only: any start gives the same minimiser)
 
     def _jaw_lookup(self):
         """Chin (2.1) drop against jaw angle, for FAP 3."""
@@ -271,19 +272,28 @@ class FapAnimator:
     def _jaw_rows_motion(self, angle: float) -> np.ndarray:
         """Jaw-only displacement of the point-FAP rows at a jaw angle (mm)."""
         rig = self.rig
-        sel = rig.fdps.selector[self.row_points]
-        verts = np.unique(sel.indices)
-        moved = rig.rest.copy()
-        moved[verts] = rotate_weighted(rig.rest[verts], rig.jaw_pivot, rig.jaw_axis, rig.scan.jaw[verts] * angle)
-        d = np.asarray(sel @ (moved - rig.rest))
+        if getattr(self, "_row_selector", None) is None:
+            # the rows' feature points as a selector over just the vertices they read
+            sel = rig.fdps.selector[self.row_points]
+            verts = np.unique(sel.indices)
+            self._row_selector = (sel[:, verts].tocsr(), verts)
+        sel, verts = self._row_selector
+        rest = rig.rest[verts]
+        moved = rotate_weighted(rest, rig.jaw_pivot, rig.jaw_axis, rig.scan.jaw[verts] * angle)
+        d = np.asarray(sel @ (moved - rest))
         return d[np.arange(len(self.row_points)), self.row_axes]
 
     def _jaw_correction(self, value: float, angle: float) -> np.ndarray:
         """What the muscles add so the jaw moves the FAP points as on the generic face, in FAPU."""
         ref_values, ref_motion = reference_jaw_motion()
-        units = np.array([self.unit_mm[f.unit] for f in self.faps if f.drive == "point" for _ in f.points])
-        expected = np.array([np.interp(value, ref_values, ref_motion[:, k]) for k in range(ref_motion.shape[1])])
-        return expected * units - self._jaw_rows_motion(angle)
+        if getattr(self, "_row_units", None) is None:
+            self._row_units = np.array([self.unit_mm[f.unit] for f in self.faps if f.drive == "point"
+                                        for _ in f.points])
+        # linear interpolation of every row at once (np.interp's ends: held)
+        k = int(np.clip(np.searchsorted(ref_values, value, side="right") - 1, 0, len(ref_values) - 2))
+        t = float(np.clip((value - ref_values[k]) / (ref_values[k + 1] - ref_values[k]), 0.0, 1.0))
+        expected = (1.0 - t) * ref_motion[k] + t * ref_motion[k + 1]
+        return expected * self._row_units - self._jaw_rows_motion(angle)
 
     def _lid_lookup(self):
         """Vertical travel of each lid's margin point (3.1, 3.2 down; 3.3, 3.4 up) against closure."""
@@ -389,7 +399,9 @@ class FapAnimator:
             w = np.where((v[self.row_faps] != 0) | (self.row_faps == 0), 1.0, IDLE_ROW_WEIGHT)
             a = np.vstack([w[:, None] * self.P, self._ridge])
             b = np.concatenate([w * target, np.zeros(len(c))])
-            sol = lsq_linear(a, b, bounds=(self.lo - c, self.hi - c), method="bvls")
+            # neighbouring frames rest on nearly the same bounds: start from the last's
+            sol = bounded_lstsq(a, b, self.lo - c, self.hi - c, self._warm)
+            self._warm = sol
             c = c + sol.x
         st.contractions = np.clip(c, self.lo, self.hi)
         return st
@@ -402,7 +414,7 @@ def reference_jaw_motion() -> tuple[np.ndarray, np.ndarray]:
     from ..generic.mesh import load_generic_mesh
 
     ref = FapAnimator.__new__(FapAnimator)  # only the jaw geometry is needed
-    rig = FaceRig(load_generic_mesh().vertices)
+    rig = FaceRig(load_generic_mesh().vertices, build=False)
     ref.rig, ref.faps = rig, load_faps()
     ref.unit_mm = {u: rig.fapu.units[u] for u in UNITS}
     ref.row_points = [rig.fdps.index(f.points[0]) for f in ref.faps if f.drive == "point" for _ in f.points]

@@ -66,7 +66,6 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
     a bad frame anywhere fails the job at once, with no output. ``antialias``
     renders frames with 4x multisampling (about half the speed).
     """
-    from ..io.video import write_clip
     from ..render.renderer import VIEWS
 
     out = Path(out)
@@ -95,20 +94,52 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
 
         write_animated_glb(out, animator, states, fps, face.appearance)
         return out, count
-    bar = progress(count) if progress else None
+    write_clip_frames(out, face, states, fps, view, size, progress, count, antialias=antialias)
+    return out, count
 
-    def frames():
-        for state in states:
-            yield face.render_vertices(animator.rig.deform(state), view, size, antialias=antialias)
-            if bar is not None:
-                bar.update(1)
 
+def write_clip_frames(out, face, states, fps: float, view: str, size: int, progress=None, count: int | None = None,
+                      audio_path=None, antialias: bool = False) -> Path:
+    """Render rig states of a face into a clip (MP4, GIF or PNG folder) with a progress bar.
+
+    The states are deformed in this thread while the GL thread draws the
+    frames before (:meth:`FrameSequence.frames <studio.render.sequence.FrameSequence.frames>`);
+    ``antialias`` takes the slower multisampled still renderer instead.
+    """
+    from threadpoolctl import threadpool_limits
+
+    animator = face.animator
+    bar = progress(count if count is not None else len(states)) if progress else None
+    poses = (animator.rig.deform(state) for state in states)
+    # one BLAS thread: the frames' products are small, and OpenBLAS's idle
+    # threads spin on the cores the rasteriser and the encoder need (a third
+    # of the CPU time of a clip on 2 cores; see benchmarks/bench_speech.py)
     try:
-        write_clip(out, frames(), fps, size)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return _render_clip(out, face, poses, fps, view, size, audio_path, bar, antialias)
     finally:
         if bar is not None:
             bar.close()
-    return out, count
+
+
+def _render_clip(out, face, poses, fps, view, size, audio_path, bar, antialias) -> Path:
+    from ..io.video import write_clip
+
+    if antialias:
+        frames = (face.render_vertices(v, view, size, antialias=True) for v in poses)
+        return _counted(write_clip, out, frames, fps, size, audio_path, bar)
+    with face.frame_sequence(view, size) as sequence:
+        return _counted(write_clip, out, sequence.frames(poses), fps, size, audio_path, bar)
+
+
+def _counted(write, out, frames, fps, size, audio_path, bar):
+    def ticking():
+        for frame in frames:
+            yield frame
+            if bar is not None:
+                bar.update(1)
+
+    return write(out, ticking(), fps, size, audio_path)
 
 
 #: What ``face-studio expression-mix`` can write.

@@ -234,10 +234,14 @@ class FaceRig:
     mesh : GenericMesh, optional
     fdps : FeaturePointSet, optional
     muscles : tuple of Muscle, optional
+    build : bool
+        False builds only the jaw joint (enough for the FAP tables' reference
+        face), not the muscles and skin.
     """
 
     def __init__(self, rest: np.ndarray, mesh: GenericMesh | None = None,
-                 fdps: FeaturePointSet | None = None, muscles: tuple[Muscle, ...] | None = None):
+                 fdps: FeaturePointSet | None = None, muscles: tuple[Muscle, ...] | None = None,
+                 build: bool = True):
         self.mesh = mesh or load_generic_mesh()
         self.fdps = fdps or load_feature_points()
         self.muscles = tuple(muscles or load_muscles()) + load_actuators()
@@ -248,7 +252,11 @@ class FaceRig:
         self.points = self.fdps.positions(self.rest)
         self.fapu = compute_fapu(self.points, self.fdps)
         self.scale = face_scale(self.fapu, compute_fapu(self.fdps.positions(self.mesh.vertices), self.fdps))
-        self._build()
+        mid_ears = 0.5 * (self.points[self.fdps.index("10.7")] + self.points[self.fdps.index("10.8")])
+        self.jaw_pivot = mid_ears + self.scale * self.scan.jaw_pivot_offset
+        self.jaw_axis = np.array([1.0, 0.0, 0.0])  # turning about +x by a positive angle opens
+        if build:
+            self._build()
 
     @property
     def muscle_names(self) -> tuple[str, ...]:
@@ -316,9 +324,6 @@ class FaceRig:
         # rigid bodies and joints
         self.eye_centres = np.array([sphere_centre(rest[mesh.group_slice(f"sclera_{s}")]) for s in SIDES])
         self.eyeballs = [np.r_[mesh.group_slice(f"sclera_{s}"), mesh.group_slice(f"iris_{s}")] for s in SIDES]
-        mid_ears = 0.5 * (self.points[self.fdps.index("10.7")] + self.points[self.fdps.index("10.8")])
-        self.jaw_pivot = mid_ears + self.scale * self.scan.jaw_pivot_offset
-        self.jaw_axis = np.array([1.0, 0.0, 0.0])  # turning about +x by a positive angle opens
         followers = mesh.group_indices(FOLLOWER_GROUPS)
         self.followers = followers
         self.follow = follow_map(rest, followers, idx)
@@ -335,7 +340,8 @@ class FaceRig:
             self._lid_parts.append((sel, up[sel], low[sel]))
         sel = np.flatnonzero(self.scan.jaw > 0)
         self._jaw_parts = (sel, self.scan.jaw[sel])
-        self._head_sel = np.flatnonzero(self.head_weight > 0)
+        self._head_whole = np.flatnonzero(self.head_weight >= 1)
+        self._head_neck = np.flatnonzero((self.head_weight > 0) & (self.head_weight < 1))
 
     def muscle_field(self, m: Muscle) -> tuple[np.ndarray, np.ndarray]:
         """A muscle's unrelaxed displacement at full contraction, and its strength: (V, 3), (V,)."""
@@ -420,13 +426,19 @@ class FaceRig:
         self.contacts.resolve(v)
         # head
         if np.any(state.head):
-            sel = self._head_sel
-            h = self.head_weight[sel]
-            moved = v[sel]
+            # the turns about x, then y, then z, each by the vertex's share of
+            # the angle: one matrix for the fully carried head, per vertex at the neck
+            whole, neck = self._head_whole, self._head_neck
+            turn = np.eye(3)
+            for k, angle in enumerate(state.head[:3]):
+                turn = _rotation(k, float(angle)) @ turn
+            v[whole] = (v[whole] - self.head_pivot) @ turn.T + self.head_pivot
+            h = self.head_weight[neck]
+            moved = v[neck]
             for axis, angle in zip(np.eye(3), (state.head[0], state.head[1], state.head[2])):
                 if angle:
                     moved = rotate_weighted(moved, self.head_pivot, axis, h * angle)
-            v[sel] = moved
+            v[neck] = moved
         return v
 
 

@@ -19,6 +19,9 @@ from ..errors import StudioError
 from .atomic import atomic_dir, atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+#: libx264's speed preset: "veryfast" takes about half the encoding time of
+#: the default "medium" for a slightly larger file at the same quality (CRF 23).
+X264_PRESET = "veryfast"
 
 
 def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float, size: tuple[int, int],
@@ -37,7 +40,8 @@ def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: float, size: 
                "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{float(fps):g}", "-i", "-"]
         if audio_path is not None:
             cmd += ["-i", str(audio_path), "-c:a", "aac", "-shortest"]
-        cmd += ["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p",
+        cmd += ["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-preset", X264_PRESET,
+                "-pix_fmt", "yuv420p",
                 "-movflags", "+faststart", "-f", "mp4", str(tmp)]
         with tempfile.TemporaryFile() as log, \
                 subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log) as proc:

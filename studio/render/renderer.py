@@ -23,6 +23,7 @@ from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from .materials import MaterialStyle, linear_to_srgb, load_materials, srgb_to_linear
 from .painting import vertex_colors
+from .sequence import perspective
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,16 @@ TARGET = np.array([0.0, 25.0, 10.0])
 DISTANCE = 900.0
 FRAME_HEIGHT = 290.0
 BACKGROUND = (0.92, 0.92, 0.94)
+#: Directional lights (white), each a direction towards the light in the
+#: camera's frame (they turn with the view) and an intensity.
+LIGHTS = (
+    ((-0.55, 0.55, 1.0), 3.2),   # key: upper left of the camera
+    ((0.8, 0.05, 0.8), 1.3),     # fill from the right
+    ((0.0, 0.6, -1.0), 2.0),     # rim from behind
+    ((0.0, -0.6, 0.8), 0.5),     # bounce from below
+)
+#: Ambient light (linear RGB).
+AMBIENT = (0.18, 0.17, 0.17)
 
 
 @dataclass
@@ -134,16 +145,26 @@ class _Geometry:
         n_v, n_t = mesh.n_vertices, len(self.triangles)
         # face -> vertex incidence: vertex normals are one sparse product.
         self.incidence = sp.csr_matrix(
-            (np.ones(3 * n_t), (self.triangles.ravel(), np.repeat(np.arange(n_t), 3))),
+            (np.ones(3 * n_t, dtype=np.float32), (self.triangles.ravel(), np.repeat(np.arange(n_t), 3))),
             shape=(n_v, n_t),
         )
+        self._corners = np.ascontiguousarray(self.triangles.T)
         self.mesh, self.fdps = mesh, fdps
 
     def vertex_normals(self, vertices: np.ndarray) -> np.ndarray:
-        t = self.triangles
-        a, b, c = vertices[t[:, 0]], vertices[t[:, 1]], vertices[t[:, 2]]
-        n = self.incidence @ np.cross(b - a, c - a)
-        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        """(V, 3) float32 unit normals, each the area-weighted sum of its triangles'.
+
+        In float32 and by coordinate rows (the GL takes float32; a clip's
+        frames spend a quarter of their CPU time here).
+        """
+        x = np.ascontiguousarray(np.asarray(vertices).T, dtype=np.float32)  # (3, V)
+        t = self._corners
+        a = x[:, t[0]]
+        e1, e2 = x[:, t[1]] - a, x[:, t[2]] - a
+        cross = np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                          e1[0] * e2[1] - e1[1] * e2[0]], axis=1)
+        n = self.incidence @ cross
+        return n / np.maximum(np.sqrt(np.einsum("ij,ij->i", n, n)), 1e-12)[:, None]
 
     def colors(self, skin_color, iris_color, brow_thickness: float = 1.0) -> np.ndarray:
         """(V, 4) linear RGBA vertex colours (painted once per look)."""
@@ -223,12 +244,8 @@ class FaceRenderer:
         -------
         RenderResult
         """
-        if isinstance(view, str):
-            if view not in VIEWS:
-                raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
-            view = VIEWS[view]
-        if not isinstance(size, (int, np.integer)) or not 16 <= size <= MAX_SIZE:
-            raise StudioError(f"size must be an integer from 16 to {MAX_SIZE} pixels")
+        view = self._view(view)
+        self._check_size(size)
         vertices = np.asarray(vertices, dtype=np.float64)
         if vertices.shape != (self._mesh.n_vertices, 3):
             raise StudioError(f"vertices must have shape ({self._mesh.n_vertices}, 3)")
@@ -273,7 +290,69 @@ class FaceRenderer:
         colors = np.rint(linear_to_srgb(linear) * 255).astype(np.uint8)
         return g.triangles.astype(np.uint32), g.vertex_normals(vertices).astype(np.float32), colors
 
+    def sequence(self, view: str | View = "front", size: int = 512,
+                 skin_color: tuple[float, float, float] | None = None,
+                 iris_color: tuple[float, float, float] | None = None,
+                 brow_thickness: float = 1.0, colors: np.ndarray | None = None):
+        """A :class:`~studio.render.sequence.FrameSequence`: many frames of this
+        mesh from one camera, fast (one draw a frame, no multisampling).
+
+        The arguments are as for :meth:`render`; use the result as a context
+        manager and call its ``render(vertices)`` or ``frames(iterable)``.
+        """
+        from .sequence import FrameSequence
+
+        view = self._view(view)
+        self._check_size(size)
+        if not isinstance(brow_thickness, (int, float)) or not 0 <= brow_thickness <= 5:
+            raise StudioError("brow_thickness must be a number from 0 to 5")
+        g = self._geometry
+        if colors is None:
+            rgba = g.colors(skin_color, iris_color, brow_thickness)
+        else:
+            colors = np.asarray(colors, dtype=np.float64)
+            if colors.shape != (self._mesh.n_vertices, 3) or not np.isfinite(colors).all():
+                raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
+            rgba = np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32)
+        # the primitives of the still renderer, end to end: a vertex shared by
+        # two materials appears once for each
+        gather, indices, static, start = [], [], [], 0
+        for style, used, local in g.styles:
+            gather.append(used)
+            indices.append(local + start)
+            surface = np.tile([style.roughness, style.metallic], (len(used), 1))
+            static.append(np.hstack([rgba[used], surface]))
+            start += len(used)
+        pose = camera_pose(view)
+        yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
+        projection = perspective(yfov, DISTANCE * 0.5, DISTANCE * 1.6)
+        setup = dict(
+            n_vertices=start, indices=np.ascontiguousarray(np.concatenate(indices), dtype=np.uint32),
+            static=np.ascontiguousarray(np.concatenate(static), dtype=np.float32),
+            view_projection=projection @ np.linalg.inv(pose), camera=pose[:3, 3],
+            lights=np.array([_light_pose(pose, np.array(d))[:3, 2] for d, _ in LIGHTS]),  # unit
+            radiance=np.array([[i, i, i] for _, i in LIGHTS], dtype=np.float64),
+            ambient=np.array(AMBIENT), background=BACKGROUND)
+        return FrameSequence(self, g, int(size), np.concatenate(gather), setup)
+
+    def _view(self, view: str | View) -> View:
+        if isinstance(view, str):
+            if view not in VIEWS:
+                raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
+            view = VIEWS[view]
+        return view
+
+    @staticmethod
+    def _check_size(size) -> None:
+        if not isinstance(size, (int, np.integer)) or not 16 <= size <= MAX_SIZE:
+            raise StudioError(f"size must be an integer from 16 to {MAX_SIZE} pixels")
+
     # --- worker thread only -------------------------------------------------
+    def _sequence_here(self, size: int, setup: dict):
+        from .sequence import _GLFrames
+
+        return _GLFrames(self._renderer(size, size, False), size, **setup)
+
     def _renderer(self, width: int, height: int, antialias: bool):
         import pyrender
 
@@ -322,7 +401,7 @@ class FaceRenderer:
         geo = self._geometry
         rgba = (geo.colors(skin_color, iris_color, brow_thickness) if colors is None
                 else np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32))
-        scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=[0.18, 0.17, 0.17])
+        scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=list(AMBIENT))
         prims = []
         for style, used, local in geo.styles:
             if only is not None and style.name not in only:
@@ -350,12 +429,7 @@ class FaceRenderer:
         yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
         camera = scene.add(pyrender.PerspectiveCamera(yfov=yfov, znear=DISTANCE * 0.5, zfar=DISTANCE * 1.6))
         lights = []
-        for direction, intensity in (
-            ((-0.55, 0.55, 1.0), 3.2),   # key: upper left of the camera
-            ((0.8, 0.05, 0.8), 1.3),     # fill from the right
-            ((0.0, 0.6, -1.0), 2.0),     # rim from behind
-            ((0.0, -0.6, 0.8), 0.5),     # bounce from below
-        ):
+        for direction, intensity in LIGHTS:
             node = scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity))
             lights.append((node, np.array(direction)))
         return scene, prims, camera, lights

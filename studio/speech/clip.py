@@ -116,8 +116,10 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
         prepare_output_dir(p.parent if str(p.parent) else ".")
     animator = face.animator
     suffixes = {p.suffix.lower() for p in paths}
-    # the rig states, solved once for every animated output (about 1 kB a frame)
-    states = list(animator.states(track)) if suffixes & {".mp4", ".gif", ".glb"} else []
+    # the rig states: solved frame by frame as one animated output is drawn
+    # (overlapping with the drawing), or once for several (about 1 kB a frame)
+    animated = suffixes & {".mp4", ".gif", ".glb"}
+    states = animator.states(track) if len(animated) == 1 else list(animator.states(track)) if animated else []
     written = []
     with tempfile.TemporaryDirectory() as tmp:
         wav = Path(tmp) / "speech.wav"
@@ -140,20 +142,9 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
 
                 write_animated_glb(p, animator, states, fps, face.appearance)
             else:
-                from ..io.video import write_clip
+                from ..animation.jobs import write_clip_frames
 
-                bar = progress(len(track)) if progress else None
-
-                def frames():
-                    for state in states:
-                        yield face.render_vertices(animator.rig.deform(state), view, size, antialias=False)
-                        if bar is not None:
-                            bar.update(1)
-
-                try:
-                    write_clip(p, frames(), fps, size, wav if suffix == ".mp4" else None)
-                finally:
-                    if bar is not None:
-                        bar.close()
+                write_clip_frames(p, face, states, fps, view, size, progress, len(track),
+                                  audio_path=wav if suffix == ".mp4" else None)
             written.append(p)
     return SpeechClip(tuple(written), len(track), speech.duration, len(speech.phonemes))
