@@ -251,19 +251,17 @@ class FrameSequence:
         """Frames of a stream of vertex arrays, in order.
 
         Up to ``ahead`` frames are drawn on the GL thread while the caller's
-        thread makes the next vertices (the two overlap on a multi-core machine).
+        thread makes the next vertices and their normals (the two overlap on a
+        multi-core machine; the normals here balance the two threads' work).
         """
         pending: deque = deque()
         worker = self._renderer._worker()
         for v in vertices:
-            pending.append(worker.submit(self._draw_vertices, v))
+            pending.append(worker.submit(self._draw, self._moving(v)))
             if len(pending) > ahead:
                 yield pending.popleft().result()
         while pending:
             yield pending.popleft().result()
-
-    def _draw_vertices(self, vertices: np.ndarray) -> np.ndarray:
-        return self._draw(self._moving(vertices))
 
     def _draw(self, moving: np.ndarray) -> np.ndarray:
         if self._gl is None:
