@@ -1,4 +1,4 @@
-"""Speech clips: sync, articulation and speed (issue 7, in progress).
+"""Speech clips: sync, articulation and speed (issue 7).
 
     .venv/bin/python benchmarks/bench_speech.py
 
@@ -10,9 +10,12 @@
   paragraph the Pearson correlation of the mouth's opening with the audio's
   energy (RMS over each frame's 1/30 s, centred on the frame);
 - speed: 10 s of speech at 30 fps rendered and encoded to MP4 at 512² and at
-  256² (the preview), from the FDP file to the closed file;
-- memory: a 10,000-character text to a .fap track, and the process's peak
-  resident memory.
+  256² (the preview), from the FDP file to the closed file (a fresh face: its
+  rig is built each time), and the part after the rig is built; the same
+  256² clip by ``face-studio speak`` in a fresh process;
+- long texts: 10,000 characters to a 256² MP4 (every frame through the
+  progress bar, the peak resident memory before and after) and to a .fap
+  track. Takes about 10 minutes in all.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import platform
 import resource
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -35,7 +39,15 @@ PARAGRAPH = ("The studio makes faces from the statistics of real people. Each fa
              "same model. It runs on an ordinary computer, without a graphics card, and everything it makes can "
              "be taken into other tools.")
 TEN_SECONDS = ("Good morning. My name is Face Studio, and I was made from the statistics of real faces. "
-               "Papa bought a map of the moon, and we will go there by boat.")
+               "Papa bought a map of the moon, and we will go there by boat. I hope you will come too.")
+
+
+class _NoBar:
+    def update(self, n):
+        pass
+
+    def close(self):
+        pass
 
 
 def _frames_and_samples(path: Path, size: int) -> tuple[int, int]:
@@ -106,24 +118,54 @@ def main() -> None:
     rows.append((f"mouth opening ~ audio energy over {s.duration:.0f} s (Pearson r)", f"{r:.3f}", ">= 0.5",
                  f"{r / 0.5:.2f}"))
 
-    # speed: 10 s of speech to MP4
+    # speed: 10 s of speech to MP4, from the FDP file (a fresh face each time)
     ten = synthesize(TEN_SECONDS, "en-us")
     for size, target in ((512, 15.0), (256, 5.0)):
         out = folder / f"s{size}.mp4"
+        started = {}
+
+        def bar(total, started=started):
+            started["frames"] = time.perf_counter()  # the rig is built, the first frame is next
+            return _NoBar()
+
         t = time.perf_counter()
-        clip = write_speech(studio, face_file, TEN_SECONDS, [out], size=size)
+        clip = write_speech(studio, face_file, TEN_SECONDS, [out], size=size, progress=bar)
         took = time.perf_counter() - t
         frames, samples = _frames_and_samples(out, size)
         scaled = took * 10.0 / clip.duration
-        rows.append((f"{size}²: {clip.duration:.1f} s of speech to MP4 (per 10 s)", f"{scaled:.1f} s",
+        drawing = (t + took - started["frames"]) * 10.0 / clip.duration
+        rows.append((f"{size}²: {clip.duration:.1f} s of speech, FDP file to MP4 (per 10 s)", f"{scaled:.1f} s",
                      f"<= {target:g} s", f"{scaled / target:.2f}"))
+        rows.append((f"{size}²: of which the frames rendered and encoded", f"{drawing:.1f} s", "-", "-"))
         rows.append((f"{size}²: video vs audio stream length", f"{abs(frames / fps - samples / 22050) * fps:.2f} fr",
                      "<= 1 frame", "-"))
     del ten
+    # the same from the command line in a fresh process (Python, the studio's data, the GL context)
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "studio.cli", "speak", str(face_file), TEN_SECONDS, "--size", "256",
+                    "--out", str(folder / "cli.mp4")], check=True, capture_output=True)
+    rows.append(("256²: `face-studio speak` in a fresh process, wall", f"{time.perf_counter() - t:.1f} s", "-", "-"))
 
-    # 10,000 characters to a .fap track
+    # 10,000 characters to a 256² MP4: streamed, with a progress bar
     long_text = (PARAGRAPH + " ") * (10_000 // (len(PARAGRAPH) + 1) + 1)
     long_text = long_text[:10_000]
+    counted = []
+
+    class _Counting(_NoBar):
+        def update(self, n):
+            counted.append(n)
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    t = time.perf_counter()
+    clip = write_speech(studio, face_file, long_text, [folder / "long.mp4"], size=256,
+                        progress=lambda total: _Counting())
+    took = time.perf_counter() - t
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rows.append((f"10,000 characters ({clip.duration / 60:.1f} min) to a 256² MP4", f"{took:.0f} s", "-", "-"))
+    rows.append(("  frames through the progress bar / in the clip", f"{sum(counted)} / {clip.frames}", "all", "-"))
+    rows.append(("  peak resident memory before / after it", f"{before:.0f} / {peak:.0f} MB", "-", "-"))
+
+    # 10,000 characters to a .fap track
     t = time.perf_counter()
     clip = write_speech(studio, face_file, long_text, [folder / "long.fap"])
     took = time.perf_counter() - t

@@ -53,6 +53,8 @@ class RandomRun:
 #: the gallery's identikit sheet: (face_shape, chin_shape) requests
 GALLERY_SHAPES = (("oval", "round"), ("round", "round"), ("square", "square"),
                   ("rectangular", "angular"), ("triangular", "pointed"), ("heart", "pointed"))
+#: the gallery's speech clip: bilabials, open vowels and rounded ones
+SPEECH_DEMO_TEXT = "Papa bought a map of the moon, and we will go there by boat."
 
 
 class Studio:
@@ -583,10 +585,59 @@ class Studio:
                          f"classified {got[0]}, {got[1]}; D={face.mahalanobis:.1f}"]
         return contact_sheet(images, captions, columns=4, title="Identikit: face shape x chin shape requests")
 
+    def speech_sheet(self, face: Face, text: str = SPEECH_DEMO_TEXT, size: int = 256,
+                     count: int = 12) -> Image.Image:
+        """The first ``count`` sounding phonemes of a spoken text, each the clip's
+        frame nearest its centre (lower-face close-ups, 30 fps, with blinks and
+        head motion as in the clip)."""
+        from .animation.faps import FapFrame, load_visemes
+        from .render.pictures import contact_sheet
+        from .speech.phonemes import load_phoneme_table
+        from .speech.track import SpeechStyle, speech_track
+        from .speech.tts import synthesize
+
+        fps = 30.0
+        speech = synthesize(text, "en-us")
+        table = load_phoneme_table()
+        track = speech_track(speech.phonemes, speech.sample_rate, speech.duration, fps, load_visemes(),
+                             SpeechStyle(), table)
+        animator = face.animator
+        images, captions = [], []
+        for ph in speech.phonemes:
+            viseme = table.viseme(ph.symbol)
+            if viseme < 1:
+                continue  # a pause, or a sound the mouth does not shape
+            centre = 0.5 * (ph.start + ph.end) / speech.sample_rate
+            k = min(int(round(centre * fps)), len(track) - 1)
+            frame = FapFrame(track.values[k], tuple(track.visemes[k]), tuple(track.expressions[k]))
+            v = animator.rig.deform(animator.faps.state(frame))
+            w = 4 * size
+            full = Image.fromarray(self.renderer.render(v, "front", w).color)
+            images.append(full.crop((int(0.3 * w), int(0.55 * w), int(0.7 * w), int(0.85 * w)))
+                          .resize((size, int(size * 0.75)), Image.LANCZOS))
+            captions.append(f"/{ph.symbol}/ viseme {viseme}, frame {k} ({k / fps:.2f} s)")
+            if len(images) == count:
+                break
+        return contact_sheet(images, captions, columns=6, title=f"{face.name} says: {text}")
+
+    def write_speech_demo(self, out: str | Path, face: Face, text: str = SPEECH_DEMO_TEXT,
+                          size: int = 320) -> list[Path]:
+        """``speech.mp4`` (the face saying a line, with sound) and ``speech_frames.png``
+        (its frames at the phonemes' centres)."""
+        from .speech.clip import write_speech
+
+        out_dir = prepare_output_dir(out)
+        clip = write_speech(self, face, text, [out_dir / "speech.mp4"], size=size, expression="joy:20")
+        sheet = out_dir / "speech_frames.png"
+        with atomic_path(sheet) as tmp:
+            self.speech_sheet(face, text).save(tmp, format="PNG")
+        return [*clip.files, sheet]
+
     def write_gallery(self, out: str | Path, seed: int = 2026, count: int = 16) -> list[Path]:
         """Regenerate the gallery: a contact sheet of random faces, the feature-point
         annotation picture, the measure distributions plot, the expression,
-        viseme, identikit, caricature and expression-transfer sheets and the demo clip."""
+        viseme, identikit, caricature and expression-transfer sheets, the demo clip
+        and the speech clip with its frames."""
         from .render.pictures import contact_sheet, feature_point_sheet
         from .render.plots import measure_distributions
 
@@ -608,6 +659,7 @@ class Studio:
                 image.save(tmp, format="PNG")
             files.append(out_dir / name)
         files += self.write_demo_clip(out_dir, faces[4])
+        files += self.write_speech_demo(out_dir, faces[9])
         return files
 
     def write_demo_clip(self, out: str | Path, face: Face, size: int = 256) -> list[Path]:

@@ -116,3 +116,56 @@ def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
             assert state.jaw_open >= 0.6 * full_jaw
         checked[g.viseme] += 1
     assert checked[1] >= 8 and checked[10] >= 3
+
+
+def test_ten_thousand_characters_stream_to_an_mp4(studio, tmp_path, face_file, monkeypatch):
+    """A 10,000-character text (about 11 minutes of speech) becomes an MP4 frame
+    by frame: the rig state of a frame is solved only just before it is encoded,
+    every frame passes through the progress bar, and the streams keep time."""
+    import studio.io.video as video
+    from studio.animation.faps import FapAnimator
+    from studio.speech.clip import write_speech
+
+    sentence = "The quick brown fox jumps over the lazy dog, and papa bought a map of the moon. "
+    text = (sentence * (10_000 // len(sentence) + 1))[:10_000]
+    solved, encoded, lead = [0], [0], [0]
+    state = FapAnimator.state
+
+    def counting_state(self, *args, **kwargs):
+        solved[0] += 1
+        return state(self, *args, **kwargs)
+
+    write_mp4 = video.write_mp4
+
+    def counting_mp4(path, frames, *args, **kwargs):
+        def watched():
+            for frame in frames:
+                lead[0] = max(lead[0], solved[0] - encoded[0])
+                encoded[0] += 1
+                yield frame
+        return write_mp4(path, watched(), *args, **kwargs)
+
+    monkeypatch.setattr(FapAnimator, "state", counting_state)
+    monkeypatch.setattr(video, "write_mp4", counting_mp4)
+    bars = []
+
+    class Bar:
+        def __init__(self, total):
+            self.total, self.done, self.closed = total, 0, False
+            bars.append(self)
+
+        def update(self, n):
+            self.done += n
+
+        def close(self):
+            self.closed = True
+
+    out = tmp_path / "long.mp4"
+    clip = write_speech(studio, face_file, text, [out], fps=2, size=64, progress=Bar)
+    assert clip.duration > 8 * 60 and clip.frames == encoded[0] > 900
+    # streamed: a handful of frames in flight (the GL thread's look-ahead), never the clip
+    assert 1 <= lead[0] <= 4
+    assert len(bars) == 1 and bars[0].total == bars[0].done == clip.frames and bars[0].closed
+    frames, samples = _streams(out, 64)
+    assert frames == clip.frames
+    assert abs(frames / 2.0 - samples / 22050.0) <= 0.5 + 1e-6

@@ -21,6 +21,11 @@ import numpy as np
 from ..constants import COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH
 from .phonemes import IGNORED, TRANSPARENT, PhonemeTable
 
+#: Frames per block of :func:`mouth_track` (memory: segments near a block x this).
+BLOCK_FRAMES = 512
+#: A segment's dominance counts out to this many of its time scales.
+REACH_SCALES = 50.0
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -81,22 +86,41 @@ def mouth_track(segs: list[Segment], times: np.ndarray, table: PhonemeTable,
 
     ``targets``: viseme number (1-14) -> its FAP values (F,) by FAP number;
     the rest pose (0) is all zeros. The jaw's FAPs blend with the jaw's
-    dominance, the others with the lips'.
+    dominance, the others with the lips'. Works through the times in blocks,
+    each with the segments whose dominance reaches it, so time and memory grow
+    with the text's length, not its square.
     """
     width = len(next(iter(targets.values())))
+    times = np.asarray(times, dtype=np.float64)
     if not segs:
         return np.zeros((len(times), width))
     rows = np.array([targets[s.viseme] if s.viseme else np.zeros(width) for s in segs])
-    out = viseme_weights(segs, times, table, "lips").T @ rows
     jaw = list(table.jaw_faps)
-    out[:, jaw] = viseme_weights(segs, times, table, "jaw").T @ rows[:, jaw]
+    centre = np.array([s.centre for s in segs])
+    length = np.array([s.end - s.start for s in segs])
+    # beyond REACH_SCALES time scales a dominance is below exp(-50) of its peak:
+    # left out of a block's mean (its share there is below 1e-21)
+    reach = REACH_SCALES * np.maximum(COARTICULATION_REACH * length, COARTICULATION_MIN_SCALE_S)
+    out = np.empty((len(times), width))
+    for lo in range(0, len(times), BLOCK_FRAMES):
+        t = times[lo:lo + BLOCK_FRAMES]
+        near = (centre - reach <= t.max()) & (centre + reach >= t.min())
+        if not near.any():  # far from every segment: the nearest one holds the mouth
+            near[np.argmin(np.abs(centre - t.mean()))] = True
+        sub = [s for s, keep in zip(segs, near) if keep]
+        block = viseme_weights(sub, t, table, "lips").T @ rows[near]
+        block[:, jaw] = viseme_weights(sub, t, table, "jaw").T @ rows[near][:, jaw]
+        out[lo:lo + len(t)] = block
     # closures: the lips must meet on p, b, m whatever the neighbours, so
     # over each closing segment the mouth is drawn to its full shape, all the
     # way at the centre (a raised cosine over the segment)
+    order = np.argsort(times, kind="stable")
     for s in segs:
         if s.viseme in table.closing:
             half = 0.5 * max(s.end - s.start, 2 * COARTICULATION_MIN_SCALE_S)
-            x = np.clip(np.abs(times - s.centre) / half, 0.0, 1.0)
+            a, b = np.searchsorted(times[order], [s.centre - half, s.centre + half])
+            k = order[a:b]  # the frames the raised cosine touches
+            x = np.clip(np.abs(times[k] - s.centre) / half, 0.0, 1.0)
             c = 0.5 + 0.5 * np.cos(np.pi * x)
-            out = (1.0 - c)[:, None] * out + c[:, None] * targets[s.viseme][None, :]
+            out[k] = (1.0 - c)[:, None] * out[k] + c[:, None] * targets[s.viseme][None, :]
     return out

@@ -26,12 +26,15 @@ class _Bar:
     """The clip job's progress, on a Streamlit progress bar."""
 
     def __init__(self, total: int):
-        self.total, self.done = max(total, 1), 0
+        self.total, self.done, self.shown = max(total, 1), 0, -1
         self.bar = st.progress(0.0, text="Rendering frames…")
 
     def update(self, n: int) -> None:
         self.done += n
-        self.bar.progress(min(self.done / self.total, 1.0), text=f"Rendering frames… {self.done}/{self.total}")
+        percent = min(100 * self.done // self.total, 100)
+        if percent != self.shown:  # a message to the browser per percent, not per frame
+            self.shown = percent
+            self.bar.progress(percent / 100, text=f"Rendering frames… {self.done}/{self.total}")
 
     def close(self) -> None:
         self.bar.empty()
