@@ -93,20 +93,28 @@ def main() -> None:
     ref = FapFrame.neutral()
     ref.values = visemes[10]
     full_jaw = an.faps.state(ref).jaw_open
-    gaps, jaws = [], []
+    # at each p/b/m and open vowel's centre, and at the 30 fps frame nearest it (what a clip shows)
+    clip_mouth = mouth_track(segs, times, table, visemes)
+    found = {"centre": ([], []), "frame": ([], [])}
     for g in segs:
         if g.viseme in (1, 10):
-            frame = FapFrame.neutral()
-            frame.values = mouth_track(segs, np.array([g.centre]), table, visemes)[0]
-            st = an.faps.state(frame)
-            if g.viseme == 1:
-                p = sel @ an.rig.deform(st)
-                gaps.append(p[0, 1] - p[1, 1])
-            else:
-                jaws.append(st.jaw_open / full_jaw)
-    rows.append((f"lip gap at p/b/m centres, {len(gaps)} (max)", f"{max(gaps):.2f} mm", "< 1 mm", f"{max(gaps):.2f}"))
-    rows.append((f"jaw at open vowels / viseme 10 alone, {len(jaws)} (min)", f"{min(jaws):.2f}", ">= 0.60",
-                 f"{min(jaws) / 0.6:.2f}"))
+            for where, values in (("centre", mouth_track(segs, np.array([g.centre]), table, visemes)[0]),
+                                  ("frame", clip_mouth[min(int(round(g.centre * fps)), len(times) - 1)])):
+                frame = FapFrame.neutral()
+                frame.values = values
+                st = an.faps.state(frame)
+                gaps, jaws = found[where]
+                if g.viseme == 1:
+                    p = sel @ an.rig.deform(st)
+                    gaps.append(p[0, 1] - p[1, 1])
+                else:
+                    jaws.append(st.jaw_open / full_jaw)
+    for where, label in (("centre", "centres"), ("frame", "nearest frames")):
+        gaps, jaws = found[where]
+        rows.append((f"lip gap at p/b/m {label}, {len(gaps)} (max)", f"{max(gaps):.2f} mm", "< 1 mm",
+                     f"{max(gaps):.2f}"))
+        rows.append((f"jaw at open vowels' {label} / viseme 10 alone, {len(jaws)} (min)", f"{min(jaws):.2f}",
+                     ">= 0.60", f"{min(jaws) / 0.6:.2f}"))
     track = speech_track(s.phonemes, s.sample_rate, s.duration, fps, visemes, SpeechStyle(blinks=False,
                                                                                           head_motion=False))
     opening = np.array([float(np.diff((sel @ an.rig.deform(st))[::-1, 1])[0]) for st in an.states(track)])

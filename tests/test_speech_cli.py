@@ -1,4 +1,4 @@
-"""``face-studio speak``: clips with sound, the FAP track, bad input (issue 7, in progress)."""
+"""``face-studio speak``: clips with sound, the FAP track, long texts, bad input (issue 7)."""
 
 from __future__ import annotations
 
@@ -86,7 +86,8 @@ def test_speak_lists_voices(capsys, face_file):
 
 
 def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
-    """At each p/b/m centre the inner lips meet; at open vowels the jaw opens."""
+    """At each p/b/m centre, and in the clip's frame nearest it, the inner lips
+    meet; at open vowels the jaw opens."""
     from studio.animation.faps import FapFrame, load_visemes
     from studio.speech.coarticulation import mouth_track, segments
     from studio.speech.phonemes import load_phoneme_table
@@ -103,17 +104,22 @@ def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
     ref.values = visemes[10]
     full_jaw = an.faps.state(ref).jaw_open
     checked = {1: 0, 10: 0}
+    times = np.arange(int(np.ceil(s.duration * 30))) / 30  # a 30 fps clip's frames
+    clip = mouth_track(segs, times, table, visemes)
     for g in segs:
         if g.viseme not in checked:
             continue
-        frame = FapFrame.neutral()
-        frame.values = mouth_track(segs, np.array([g.centre]), table, visemes)[0]
-        state = an.faps.state(frame)
-        p = fdps.positions(an.rig.deform(state))
-        if g.viseme == 1:
-            assert p[up, 1] - p[low, 1] < 1.0
-        else:
-            assert state.jaw_open >= 0.6 * full_jaw
+        # at the centre, and in the frame nearest it: what the clip shows
+        for values in (mouth_track(segs, np.array([g.centre]), table, visemes)[0],
+                       clip[min(int(round(g.centre * 30)), len(times) - 1)]):
+            frame = FapFrame.neutral()
+            frame.values = values
+            state = an.faps.state(frame)
+            p = fdps.positions(an.rig.deform(state))
+            if g.viseme == 1:
+                assert p[up, 1] - p[low, 1] < 1.0
+            else:
+                assert state.jaw_open >= 0.6 * full_jaw
         checked[g.viseme] += 1
     assert checked[1] >= 8 and checked[10] >= 3
 

@@ -8,7 +8,8 @@ targets (pauses target the rest pose), so the mouth glides between visemes
 instead of stepping, and a strongly dominant sound (the lips closing on p,
 b, m) wins over weaker neighbours. The jaw and the lips blend separately,
 each with its own dominances. Closing sounds (p, b, m) are then made to
-reach their full shape at their centre: a closure is all or nothing. Transparent sounds (h) have no target:
+reach their full shape at their centre and at the frame nearest it: a
+closure is all or nothing, and must be seen. Transparent sounds (h) have no target:
 their time belongs to the neighbours.
 """
 
@@ -111,16 +112,20 @@ def mouth_track(segs: list[Segment], times: np.ndarray, table: PhonemeTable,
         block = viseme_weights(sub, t, table, "lips").T @ rows[near]
         block[:, jaw] = viseme_weights(sub, t, table, "jaw").T @ rows[near][:, jaw]
         out[lo:lo + len(t)] = block
-    # closures: the lips must meet on p, b, m whatever the neighbours, so
-    # over each closing segment the mouth is drawn to its full shape, all the
-    # way at the centre (a raised cosine over the segment)
+    # closures: the lips must meet on p, b, m whatever the neighbours, and be
+    # seen to: over each closing segment the mouth is drawn to its full shape
+    # by a raised cosine, all the way at its centre and at the time nearest
+    # the centre (a clip's frame rarely falls on the centre itself)
     order = np.argsort(times, kind="stable")
+    sorted_times = times[order]
     for s in segs:
         if s.viseme in table.closing:
             half = 0.5 * max(s.end - s.start, 2 * COARTICULATION_MIN_SCALE_S)
-            a, b = np.searchsorted(times[order], [s.centre - half, s.centre + half])
-            k = order[a:b]  # the frames the raised cosine touches
+            a, b = np.searchsorted(sorted_times, [s.centre - half, s.centre + half])
+            k = order[a:b]  # the times the closure touches
             x = np.clip(np.abs(times[k] - s.centre) / half, 0.0, 1.0)
             c = 0.5 + 0.5 * np.cos(np.pi * x)
+            if len(k):
+                c[np.argmin(np.abs(times[k] - s.centre))] = 1.0
             out[k] = (1.0 - c)[:, None] * out[k] + c[:, None] * targets[s.viseme][None, :]
     return out
