@@ -80,14 +80,23 @@ def main() -> None:
 
     renderer = studio.renderer
     verts = [rig.deform(st) for st in states[: args.render_frames]]
-    for antialias, label in ((False, "animation default, no multisampling"), (True, "--antialias, 4x MSAA")):
+    for antialias, label in ((False, "draft, no multisampling"), (True, "--antialias, 4x MSAA")):
         renderer.render(verts[0], "front", 512, antialias=antialias)
         t = time.perf_counter()
         for v in verts:
             renderer.render(v, "front", 512, antialias=antialias)
         rfps = len(verts) / (time.perf_counter() - t)
-        print(f"rendering animated 512x512 frames ({label}): {rfps:.1f} frames/s "
+        print(f"rendering 512x512 stills of animated frames ({label}): {rfps:.1f} frames/s "
               f"(target >= 20, ratio {rfps / 20:.2f})")
+    # what the clip jobs use: a frame sequence, drawn on the GL thread while this one deforms
+    with renderer.sequence("front", 512) as seq:
+        seq.render(verts[0])
+        t = time.perf_counter()
+        for _ in seq.frames(iter(verts)):
+            pass
+        rfps = len(verts) / (time.perf_counter() - t)
+    print(f"rendering animated 512x512 frames (frame sequence, the animate and speak default): "
+          f"{rfps:.1f} frames/s (target >= 20, ratio {rfps / 20:.2f})")
 
 
 if __name__ == "__main__":
