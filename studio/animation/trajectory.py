@@ -26,11 +26,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from ..errors import DataFileError, StudioError
 from ..generic.fapu import compute_fapu
 from ..io.datafile import read_text
+from .bounded import bounded_lstsq
 from .faps import POINT_RIDGE, FapAnimator, _fdp_basis
 from .rig import RigState
 
@@ -155,6 +155,7 @@ class TrajectorySolver:
         self._at = at  # to predict what the muscles do to the joint points
         self.A = np.vstack([self.P, np.diag(rig.activation_ridge(POINT_RIDGE))])
         self.index = {p: k for k, p in enumerate(trajectory.points)}
+        self._warm = None
 
     def state(self, k: int) -> RigState:
         """The rig state of frame ``k``."""
@@ -184,7 +185,9 @@ class TrajectorySolver:
             joint_only = rig.fdps.positions(rig.deform(joints))[rows] - rig.points[rows]
             goal = (delta[self.muscle_rows] - joint_only).reshape(-1)
             b = np.concatenate([goal, np.zeros(self.A.shape[1])])
-            st.contractions = lsq_linear(self.A, b, bounds=faps.rig.bounds, method="bvls").x
+            lo, hi = faps.rig.bounds
+            self._warm = bounded_lstsq(self.A, b, lo, hi, self._warm)  # neighbouring frames: similar bounds
+            st.contractions = self._warm.x
         return st
 
     def states(self):
