@@ -172,7 +172,9 @@ def test_gallery(capsys, tmp_path):
     assert code == 0
     assert sorted(p.name for p in (tmp_path / "g").iterdir()) == [
         "caricatures.png", "demo_clip.fap", "demo_clip.gif", "expression_transfer.png", "expressions.png",
-        "feature_points.png", "identikit_shapes.png", "measure_distributions.png", "random_faces.png", "visemes.png"]
+        "feature_points.png", "identikit_shapes.png", "measure_distributions.png", "random_faces.png",
+        "speech.mp4", "speech_frames.png", "visemes.png"]
+    assert (tmp_path / "g" / "speech.mp4").stat().st_size > 10_000
 
 
 def test_console_script_runs_in_a_fresh_process(tmp_path):
