@@ -60,6 +60,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
 
+    p = sub.add_parser("crowd", help="thousands to millions of distinct random faces on Dask, resumable")
+    p.add_argument("--count", type=_positive_int, required=True, help="number of faces")
+    p.add_argument("--out", required=True, help="crowd folder (run again with the same arguments to resume)")
+    p.add_argument("--seed", type=_positive_int, default=0, help="seed (default 0)")
+    p.add_argument("--sigma", type=_number, default=3.0, help="truncation per PCA component, in SD (default 3)")
+    p.add_argument("--min-distance", type=_number, default=0.0,
+                   help="least Mahalanobis distance between two faces, SD units (default 0: any)")
+    p.add_argument("--range", dest="ranges", action="append", default=[], metavar="MEASURE=LOW:HIGH",
+                   help="keep faces whose identikit measure lies in a range, in its unit "
+                        "(e.g. nose_length=45:55); repeat for more")
+    p.add_argument("--formats", type=_formats, default="fdp,glb,png",
+                   help="per face, comma-separated: fdp (always), glb, png (a 128² thumbnail); default all")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=_positive_int, help="local worker processes (default: one per core)")
+    p.add_argument("--shard-size", type=_positive_int, default=100, help="faces per task (default 100)")
+
     p = sub.add_parser("identikit", help="a face from slider values and shape choices")
     p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
                    help="a slider (nose_length=70%% of the population's range, or nose_length=52mm), "
@@ -208,10 +224,14 @@ def _warn(message: str) -> None:
     print(f"face-studio: warning: {message}", file=sys.stderr)
 
 
-def _progress_bar_frames(total: int):
+def _progress_bar_units(total: int, desc: str, unit: str):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc="frames", unit="frame", file=sys.stderr, disable=None)
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None)
+
+
+def _progress_bar_frames(total: int):
+    return _progress_bar_units(total, "frames", "frame")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -229,6 +249,17 @@ def run(args: argparse.Namespace) -> int:
                                      progress=_progress_bar(args.count, "random faces"))
         print(f"wrote {len(result.faces)} face(s) to {result.out}"
               + (f"; contact sheet {result.contact_sheet}" if result.contact_sheet else ""))
+    elif args.command == "crowd":
+        from .crowd.plan import parse_range
+        from .crowd.run import run_crowd
+
+        ranges = dict(parse_range(r) for r in args.ranges)
+        result = run_crowd(studio, args.out, args.count, args.seed, args.sigma, args.min_distance, ranges,
+                           args.formats, args.scheduler, args.workers, args.shard_size,
+                           progress=lambda total: _progress_bar_units(total, "faces", "face"))
+        print(f"crowd of {result.count} faces in {result.out}: {result.made_shards} shard(s) made, "
+              f"{result.skipped_shards} already done; closest pair {result.closest_pair:.2f} SD; "
+              f"manifest {result.manifest}")
     elif args.command == "identikit":
         if args.list:
             print(studio.identikit_table())

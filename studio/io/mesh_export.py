@@ -124,7 +124,43 @@ def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np
     from ..render.painting import vertex_colors as painted
 
     a = appearance or Appearance()
-    return painted(mesh, load_feature_points(), a.skin_color, a.iris_color, a.eyebrow_thickness)
+    # painted on the generic face, so one look's colours serve every face (a crowd's thousands)
+    key = (id(mesh), None if a.skin_color is None else tuple(map(float, a.skin_color)),
+           None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
+    cached = _COLORS.get(key)
+    if cached is None or cached[0] is not mesh:
+        if len(_COLORS) > 64:
+            _COLORS.clear()
+        cached = _COLORS[key] = (mesh, painted(mesh, load_feature_points(), a.skin_color, a.iris_color,
+                                               a.eyebrow_thickness))
+    return cached[1].copy()
+
+
+_COLORS: dict[tuple, tuple] = {}
+
+
+_PARTS: dict[int, tuple] = {}
+
+
+def _material_parts(mesh: GenericMesh) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Per ICT material with triangles: its name, its (vertex, uv) pairs (n, 2)
+    and its triangles over them (m, 3). glTF vertices carry one uv, so vertices
+    are split on uv seams. Topology only: computed once per mesh."""
+    cached = _PARTS.get(id(mesh))
+    if cached is not None and cached[0] is mesh:
+        return cached[1]
+    parts = []
+    tris, tmat = mesh.triangles, mesh.triangle_material
+    uv_tris = mesh.triangle_uvs  # per-corner uv index, in mesh.triangles' order
+    for k, name in enumerate(mesh.materials):
+        sel = tmat == k
+        if not sel.any():
+            continue
+        pairs = np.stack([tris[sel].ravel(), uv_tris[sel].ravel()], axis=1)
+        uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
+        parts.append((name, uniq, inverse.reshape(-1, 3)))
+    _PARTS[id(mesh)] = (mesh, parts)
+    return parts
 
 
 def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None,
@@ -139,18 +175,8 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     styles, _ = load_materials()
     colors = vertex_colors(mesh, appearance)
     scene = trimesh.Scene()
-    tris, tmat = mesh.triangles, mesh.triangle_material
-    uv_tris = mesh.triangle_uvs  # per-corner uv index, in mesh.triangles' order
-    for k, name in enumerate(mesh.materials):
-        sel = tmat == k
-        if not sel.any():
-            continue
+    for name, uniq, local_faces in _material_parts(mesh):
         style = styles.get(name)
-        t, tu = tris[sel], uv_tris[sel]
-        # glTF vertices carry one uv: split vertices on uv seams
-        pairs = np.stack([t.ravel(), tu.ravel()], axis=1)
-        uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
-        local_faces = inverse.reshape(-1, 3)
         positions = vertices[uniq[:, 0]] * GLB_SCALE
         if style is not None and style.eye:
             # glTF vertex colours and colour factors are linear light

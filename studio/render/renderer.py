@@ -401,9 +401,9 @@ class FaceRenderer:
         geo = self._geometry
         rgba = (geo.colors(skin_color, iris_color, brow_thickness) if colors is None
                 else np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32))
-        scene = pyrender.Scene(bg_color=[*BACKGROUND, 1.0], ambient_light=list(AMBIENT))
+        scene = _ordered_scene_class()(bg_color=[*BACKGROUND, 1.0], ambient_light=list(AMBIENT))
         prims = []
-        for style, used, local in geo.styles:
+        for order, (style, used, local) in enumerate(geo.styles):
             if only is not None and style.name not in only:
                 continue
             if cut_above_y is not None:
@@ -424,7 +424,7 @@ class FaceRenderer:
                 color_0=vcol,
                 material=material,
             )
-            scene.add(pyrender.Mesh([prim]))
+            scene.add(pyrender.Mesh([prim]), name=f"{order:03d} {style.name}")
             prims.append((prim, used, vcol))
         yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
         camera = scene.add(pyrender.PerspectiveCamera(yfov=yfov, znear=DISTANCE * 0.5, zfar=DISTANCE * 1.6))
@@ -458,6 +458,32 @@ class FaceRenderer:
             GL.glBindBuffer(GL.GL_ARRAY_BUFFER, prim._buffers[0])
             GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
             GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+
+
+def _ordered_scene_class():
+    """A pyrender Scene that draws its meshes in the order they were added.
+
+    pyrender keeps mesh nodes in a set and sorts opaque ones by their pose,
+    which ties for the face's parts, so they were drawn in an order set by
+    memory addresses. Where two parts meet at equal depth the first drawn
+    wins, so a pixel could change by a grey level from one process to
+    another: a crowd made on two workers was not byte-identical to one made
+    on one. Mesh nodes are named ``NNN material`` and drawn by name.
+    """
+    global _OrderedScene
+    if _OrderedScene is None:
+        import pyrender
+
+        class OrderedScene(pyrender.Scene):
+            @property
+            def mesh_nodes(self):
+                return sorted(self._mesh_nodes, key=lambda n: n.name or "")
+
+        _OrderedScene = OrderedScene
+    return _OrderedScene
+
+
+_OrderedScene = None
 
 
 class _Multisampling:

@@ -1,0 +1,1 @@
+"""Crowds at scale: distinct faces planned once, made in shards on Dask, resumable."""

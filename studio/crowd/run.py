@@ -1,0 +1,274 @@
+"""Crowds at scale: plan the faces, make their shards on Dask, keep a manifest.
+
+A crowd folder holds ``crowd.json`` (what was asked), ``shard_NNNNN/``
+folders of face files, ``manifest/part_NNNNN.parquet`` (one per finished
+shard) and, once every shard is done, ``manifest.parquet`` (all parts, by
+face id). The parts are the source of truth: a run that is killed at any
+moment and started again with the same arguments makes only the shards
+without a part, after removing the temporary files the killed run left,
+and ends with exactly ``count`` faces. Which faces they are is decided by
+:func:`~studio.crowd.plan.plan_crowd` before any worker starts, so the
+crowd is the same whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import StudioError
+from ..io.atomic import write_bytes_atomic
+from .plan import CrowdPlan, plan_crowd
+from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path
+
+log = logging.getLogger(__name__)
+
+CROWD_FORMAT = "face-studio-crowd"
+#: Faces per shard (a worker's task; a shard's part is written when all are done).
+SHARD_SIZE = 100
+#: Shards in flight per worker: enough to keep workers busy, little memory.
+IN_FLIGHT_PER_WORKER = 3
+#: Environment of each local worker process: one thread each for BLAS and the
+#: software rasteriser (the workers themselves use the cores).
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "LP_NUM_THREADS": "1", "PYOPENGL_PLATFORM": "egl"}
+
+
+@dataclass(frozen=True)
+class CrowdRun:
+    """What :func:`run_crowd` did."""
+
+    out: Path
+    count: int
+    made_shards: int  #: shards made by this run (the rest were already done)
+    skipped_shards: int
+    manifest: Path
+    closest_pair: float  #: smallest Mahalanobis distance between two faces
+
+
+def check_formats(formats) -> tuple[str, ...]:
+    formats = tuple(dict.fromkeys(f.strip().lower() for f in formats if f.strip()))
+    unknown = [f for f in formats if f not in CROWD_FORMATS]
+    if unknown or not formats:
+        raise StudioError(f"crowd formats must be some of {', '.join(CROWD_FORMATS)}, not {', '.join(formats)}")
+    if "fdp" not in formats:
+        raise StudioError("a crowd always writes its FDP files: include fdp in the formats")
+    return formats
+
+
+def _request(count, seed, sigma, min_distance, ranges, formats, shard_size) -> dict:
+    return {"format": CROWD_FORMAT, "format_version": 1, "count": int(count), "seed": int(seed),
+            "sigma": float(sigma), "min_distance": float(min_distance),
+            "ranges": {k: list(v) for k, v in sorted(ranges.items())}, "formats": list(formats),
+            "shard_size": int(shard_size), "thumbnail_size": THUMBNAIL_SIZE}
+
+
+def _check_folder(out: Path, request: dict) -> None:
+    """A new folder, or one holding this very crowd (then the run resumes)."""
+    spec = out / "crowd.json"
+    if spec.is_file():
+        try:
+            old = json.loads(spec.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise StudioError(f"{spec}: not a readable crowd file ({exc})") from None
+        if not isinstance(old, dict) or old.get("format") != CROWD_FORMAT:
+            raise StudioError(f"{spec}: not a crowd file")
+        if old.get("format_version") != 1:
+            raise StudioError(f"{spec}: format_version {old.get('format_version')!r} is not supported (1 is)")
+        changed = [k for k in request if old.get(k) != request[k]]
+        if changed:
+            k = changed[0]
+            raise StudioError(f"{out} holds another crowd ({k} {old.get(k)!r}, not {request[k]!r}): "
+                              f"use a new folder, or the same arguments to resume")
+    elif out.exists() and any(out.iterdir()):
+        raise StudioError(f"{out} is not empty and holds no crowd: use a new folder")
+
+
+def _remove_leftovers(out: Path) -> int:
+    """Temporary files of a killed run (``.name.tmp-PID-xxxx``)."""
+    gone = 0
+    for path in out.rglob(".*.tmp-*"):
+        if path.is_file():
+            path.unlink()
+            gone += 1
+    return gone
+
+
+def _lock(out: Path):
+    """Hold ``crowd.lock`` for this run (released by the OS however the process ends)."""
+    import fcntl
+
+    handle = open(out / "crowd.lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise StudioError(f"{out} is being written by another crowd run") from None
+    return handle
+
+
+def _jobs(out: Path, plan: CrowdPlan, formats, shard_size: int) -> list[ShardJob]:
+    jobs = []
+    for shard, lo in enumerate(range(0, len(plan), shard_size)):
+        hi = min(lo + shard_size, len(plan))
+        jobs.append(ShardJob(str(out), shard, np.arange(lo, hi), plan.candidates[lo:hi], plan.scores[lo:hi],
+                             plan.seed, plan.sigma, formats))
+    return jobs
+
+
+def _client(scheduler: str | None, workers: int | None):
+    """A Dask client: of the cluster at ``scheduler``, or of a new LocalCluster."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise StudioError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR, env=dict(WORKER_ENV))
+    return Client(cluster), cluster
+
+
+def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_distance: float = 0.0,
+              ranges: dict | None = None, formats=CROWD_FORMATS, scheduler: str | None = None,
+              workers: int | None = None, shard_size: int = SHARD_SIZE, progress=None,
+              local: bool = False) -> CrowdRun:
+    """Make (or finish) a crowd of ``count`` distinct random faces in ``out``.
+
+    Parameters
+    ----------
+    studio : Studio
+        Plans the crowd (each worker builds its own).
+    out : path
+        A new folder, or one holding this crowd (the run resumes it).
+    count, seed, sigma, min_distance, ranges
+        As for :func:`~studio.crowd.plan.plan_crowd`.
+    formats : sequence of str
+        Per face: ``fdp`` (always), ``glb``, ``png`` (a 128² thumbnail).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``); default: a
+        LocalCluster of ``workers`` processes (default: one per core).
+    shard_size : int
+        Faces per task.
+    progress : callable, optional
+        ``progress(total)`` -> a bar with ``update(n)`` and ``close()`` (faces).
+    local : bool
+        Make the shards in this process, without Dask (tests, debugging).
+    """
+    formats = check_formats(formats)
+    if isinstance(shard_size, bool) or not isinstance(shard_size, int) or not 1 <= shard_size <= 100_000:
+        raise StudioError("shard_size must be a whole number from 1 to 100,000")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 512):
+        raise StudioError("workers must be a whole number from 1 to 512")
+    plan = plan_crowd(studio, count, seed, sigma, min_distance, ranges)
+    out = Path(out)
+    request = _request(count, plan.seed, plan.sigma, plan.min_distance, plan.ranges, formats, shard_size)
+    _check_folder(out, request)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "manifest").mkdir(exist_ok=True)
+    lock = _lock(out)
+    try:
+        if not (out / "crowd.json").is_file():
+            write_bytes_atomic(out / "crowd.json", (json.dumps(request, indent=2) + "\n").encode())
+        removed = _remove_leftovers(out)
+        if removed:
+            log.info("removed %d temporary files of an interrupted run", removed)
+        jobs = _jobs(out, plan, formats, shard_size)
+        todo = [j for j in jobs if not part_path(out, j.shard).is_file()]
+        bar = progress(count) if progress else None
+        if bar is not None:
+            bar.update(count - sum(len(j.ids) for j in todo))
+        try:
+            if local:
+                for job in todo:
+                    n = make_shard(job)
+                    if bar is not None:
+                        bar.update(n)
+            elif todo:
+                _run_on_dask(todo, scheduler, workers, bar)
+        finally:
+            if bar is not None:
+                bar.close()
+        manifest = combine_manifest(out, len(jobs))
+    finally:
+        lock.close()
+    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, plan.closest_pair())
+
+
+def _run_on_dask(todo: list[ShardJob], scheduler, workers, bar) -> None:
+    from dask.distributed import as_completed
+
+    client, cluster = _client(scheduler, workers)
+    try:
+        n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
+        window = IN_FLIGHT_PER_WORKER * n_workers
+        pending = list(todo)
+        running = as_completed([client.submit(make_shard, j, key=f"crowd-shard-{j.shard}-{id(j)}", pure=False)
+                                for j in pending[:window]])
+        pending = pending[window:]
+        for future in running:
+            n = future.result()  # a worker's exception is raised here
+            if bar is not None:
+                bar.update(n)
+            if pending:
+                j = pending.pop(0)
+                running.add(client.submit(make_shard, j, key=f"crowd-shard-{j.shard}-{id(j)}", pure=False))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def combine_manifest(out: str | Path, shards: int) -> Path:
+    """``manifest.parquet``: every shard's part, sorted by face id (written atomically)."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    parts = [pq.read_table(part_path(out, k)) for k in range(shards)]
+    table = pa.concat_tables(parts).sort_by("id")
+    buf = io.BytesIO()
+    pq.write_table(table, buf)
+    return write_bytes_atomic(out / "manifest.parquet", buf.getvalue())
+
+
+def verify_crowd(out: str | Path) -> tuple[int, list[str]]:
+    """Check a finished crowd: every face once, every file there with its checksum,
+    no temporary files. Returns (faces, problems)."""
+    import pyarrow.parquet as pq
+
+    from .shard import sha256
+
+    out = Path(out)
+    problems = []
+    table = pq.read_table(out / "manifest.parquet").to_pydict()
+    ids = table["id"]
+    if sorted(set(ids)) != list(range(len(ids))):
+        problems.append("face ids are not 0 .. N-1, each once")
+    spec = json.loads((out / "crowd.json").read_text(encoding="utf-8"))
+    if len(ids) != spec["count"]:
+        problems.append(f"{len(ids)} faces, {spec['count']} asked")
+    if len(set(table["candidate"])) != len(ids):
+        problems.append("a candidate face appears twice")
+    for key in ("fdp", "glb", "thumbnail"):
+        for name, digest in zip(table[f"{key}_file"], table[f"{key}_sha256"]):
+            if not name:
+                continue
+            path = out / name
+            if not path.is_file():
+                problems.append(f"{name} is missing")
+            elif sha256(path.read_bytes()) != digest:
+                problems.append(f"{name} does not match its checksum")
+    leftovers = [p.name for p in out.rglob(".*.tmp-*")]
+    if leftovers:
+        problems.append(f"{len(leftovers)} temporary files left, e.g. {leftovers[0]}")
+    return len(ids), problems

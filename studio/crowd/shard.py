@@ -1,0 +1,132 @@
+"""One shard of a crowd, made by one worker: its faces' files and its manifest part.
+
+A shard's faces go into ``shard_NNNNN/``; each file is written atomically
+(temporary name, then renamed), and only when all of them are there is the
+shard's manifest part ``manifest/part_NNNNN.parquet`` written, atomically
+too. So a part on disk means its shard is complete, whenever a run is
+killed; a shard without its part is simply made again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: What a crowd can write per face.
+CROWD_FORMATS = ("fdp", "glb", "png")
+#: Thumbnail side, pixels.
+THUMBNAIL_SIZE = 128
+
+_studio = None
+
+
+def worker_studio():
+    """The worker process's Studio (built once per process)."""
+    global _studio
+    if _studio is None:
+        from ..studio import Studio
+
+        _studio = Studio()
+    return _studio
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    """What a worker needs to make one shard (small: a few kB per 100 faces)."""
+
+    out: str  #: the crowd's folder
+    shard: int
+    ids: np.ndarray  #: (n,) int, face ids
+    candidates: np.ndarray  #: (n,) int, candidate (random face) indices
+    scores: np.ndarray  #: (n, t) float, PCA scores in SD units
+    seed: int
+    sigma: float
+    formats: tuple[str, ...]
+    thumbnail_size: int = THUMBNAIL_SIZE
+
+
+def shard_name(shard: int) -> str:
+    return f"shard_{shard:05d}"
+
+
+def part_path(out: str | Path, shard: int) -> Path:
+    return Path(out) / "manifest" / f"part_{shard:05d}.parquet"
+
+
+def face_name(face_id: int) -> str:
+    return f"face_{face_id:07d}"
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def make_shard(job: ShardJob) -> int:
+    """Make a shard's files and its manifest part; returns the number of faces.
+
+    Runs in a worker process (Dask) or in the caller's (tests).
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from PIL import Image
+
+    from ..calibration.rigid import rigid_consistent
+    from ..io.atomic import write_bytes_atomic
+    from ..io.fdp_file import fdp_bytes
+    from ..io.mesh_export import glb_bytes
+
+    studio = worker_studio()
+    model = studio.model
+    folder = Path(job.out) / shard_name(job.shard)
+    folder.mkdir(parents=True, exist_ok=True)
+    points = rigid_consistent(model.reconstruct(np.asarray(job.scores) * model.sigma), studio.parts,
+                              studio.feature_points, studio.mesh.vertices)
+    rows: dict[str, list] = {k: [] for k in ("id", "shard", "seed", "candidate", "sigma", "mahalanobis",
+                                             "scores", "fdp_file", "fdp_sha256", "glb_file", "glb_sha256",
+                                             "thumbnail_file", "thumbnail_sha256")}
+    measure_rows = []
+    for face_id, candidate, z, p in zip(job.ids, job.candidates, job.scores, points):
+        name = face_name(int(face_id))
+        generator = {"name": "random", "seed": job.seed, "index": int(candidate), "sigma": job.sigma,
+                     "crowd_id": int(face_id)}
+        face = studio.face_from_fdps(p, generator, name=name)
+        measures = face.measures
+        files = {}
+        if "fdp" in job.formats:
+            files["fdp"] = (f"{name}.fdp.json", fdp_bytes(face.fdps, generator, measures, face.appearance))
+        if "glb" in job.formats:
+            files["glb"] = (f"{name}.glb", glb_bytes(face.vertices, studio.mesh, face.appearance))
+        if "png" in job.formats:
+            # drawn at twice the size without multisampling, then reduced: smoother
+            # than 4x multisampling at the size itself, and faster
+            big = face.render_vertices(face.vertices, "three_quarter", 2 * job.thumbnail_size, antialias=False)
+            buf = io.BytesIO()
+            Image.fromarray(big).resize((job.thumbnail_size,) * 2, Image.LANCZOS).save(buf, format="PNG")
+            files["thumbnail"] = (f"{name}.png", buf.getvalue())
+        for key in ("fdp", "glb", "thumbnail"):
+            file_name, data = files.get(key, ("", b""))
+            if file_name:
+                write_bytes_atomic(folder / file_name, data)
+            rows[f"{key}_file"].append(f"{shard_name(job.shard)}/{file_name}" if file_name else "")
+            rows[f"{key}_sha256"].append(sha256(data) if file_name else "")
+        face.release()
+        rows["id"].append(int(face_id))
+        rows["shard"].append(int(job.shard))
+        rows["seed"].append(int(job.seed))
+        rows["candidate"].append(int(candidate))
+        rows["sigma"].append(float(job.sigma))
+        rows["mahalanobis"].append(float(np.linalg.norm(z)))
+        rows["scores"].append([float(x) for x in z])
+        measure_rows.append([measures[n] for n in studio.measures.names])
+    table = pa.table(rows)
+    values = np.array(measure_rows, dtype=np.float64).reshape(len(job.ids), len(studio.measures.names))
+    for k, n in enumerate(studio.measures.names):
+        table = table.append_column(f"measure_{n}", pa.array(values[:, k]))
+    buf = io.BytesIO()
+    pq.write_table(table, buf)
+    write_bytes_atomic(part_path(job.out, job.shard), buf.getvalue())
+    return len(job.ids)

@@ -1,0 +1,157 @@
+"""Crowds: distinct faces planned once, shards on Dask, resumable after kill -9."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studio.cli import main
+from studio.crowd.plan import parse_range, plan_crowd
+from studio.crowd.run import run_crowd, verify_crowd
+from studio.errors import StudioError
+
+
+def run_cli(capsys, *args):
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_plan_is_the_random_faces_kept_apart(studio):
+    plan = plan_crowd(studio, 40, seed=7, min_distance=6.0)
+    assert len(plan) == 40 and plan.tried >= 40
+    assert np.all(np.diff(plan.candidates) > 0)  # candidates in order, none twice
+    assert plan.closest_pair() >= 6.0
+    # some candidates were turned away for being too close, and each was
+    # within 6 SD of a face taken before it
+    skipped = sorted(set(range(int(plan.candidates[-1]))) - set(plan.candidates.tolist()))
+    assert skipped
+    again = plan_crowd(studio, 40, seed=7, min_distance=0.0)
+    for c in skipped[:3]:
+        z = again.scores[c] if c < len(again) else None
+        if z is not None:
+            earlier = plan.scores[plan.candidates < c]
+            assert np.linalg.norm(earlier - z, axis=1).min() < 6.0
+    # a crowd face is the `random` face of its candidate index
+    from studio.calibration.rigid import rigid_consistent
+
+    face = studio.random_faces(1, seed=7, start=int(plan.candidates[5]))[0]
+    points = rigid_consistent(studio.model.reconstruct(plan.scores[5:6] * studio.model.sigma), studio.parts,
+                              studio.feature_points, studio.mesh.vertices)[0]
+    np.testing.assert_allclose(points, face.fdps, atol=1e-9)
+    assert plan_crowd(studio, 40, seed=7, min_distance=6.0).candidates.tolist() == plan.candidates.tolist()
+
+
+def test_plan_keeps_measures_in_their_ranges(studio):
+    names = studio.measures.names
+    plan = plan_crowd(studio, 30, seed=2, ranges={"face_width": (140.0, 150.0)})
+    k = names.index("face_width")
+    assert np.all((plan.measures[:, k] >= 140.0) & (plan.measures[:, k] <= 150.0))
+    with pytest.raises(StudioError, match="meet the limits"):
+        plan_crowd(studio, 5, seed=2, ranges={"face_width": (10.0, 11.0)})
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(count=0), "count must be"), (dict(count=2.5), "count must be"),
+    (dict(count=3, min_distance=-1), "min_distance"), (dict(count=3, min_distance=float("nan")), "min_distance"),
+    (dict(count=3, sigma=0), "sigma"), (dict(count=3, ranges={"nose_size": (1, 2)}), "unknown measure"),
+    (dict(count=3, ranges={"face_width": (150, 140)}), "low < high"),
+])
+def test_plan_rejects_bad_requests(studio, kwargs, message):
+    with pytest.raises(StudioError, match=message):
+        plan_crowd(studio, **kwargs)
+
+
+def test_parse_range():
+    assert parse_range("nose_length=40:55") == ("nose_length", (40.0, 55.0))
+    for bad in ("nose_length", "nose_length=40", "=1:2", "nose_length=a:b"):
+        with pytest.raises(StudioError, match="range"):
+            parse_range(bad)
+
+
+def test_local_run_resumes_and_refuses_another_crowd(studio, tmp_path):
+    out = tmp_path / "crowd"
+    first = run_crowd(studio, out, 12, seed=1, formats=("fdp", "png"), shard_size=5, local=True)
+    assert (first.made_shards, first.skipped_shards) == (3, 0)
+    assert verify_crowd(out) == (12, [])
+    again = run_crowd(studio, out, 12, seed=1, formats=("fdp", "png"), shard_size=5, local=True)
+    assert (again.made_shards, again.skipped_shards) == (0, 3)
+    with pytest.raises(StudioError, match="holds another crowd"):
+        run_crowd(studio, out, 12, seed=2, formats=("fdp", "png"), shard_size=5, local=True)
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(out / "manifest.parquet").to_pydict()
+    assert t["id"] == list(range(12))
+    doc = json.loads((out / t["fdp_file"][3]).read_text())
+    assert doc["generator"]["crowd_id"] == 3 and doc["generator"]["index"] == t["candidate"][3]
+    assert all(name.endswith(".png") for name in t["thumbnail_file"]) and not any(t["glb_file"])
+    # a damaged file is found
+    (out / t["fdp_file"][0]).write_text("{}")
+    assert any("checksum" in p for p in verify_crowd(out)[1])
+
+
+def test_same_crowd_whatever_the_workers(studio, tmp_path):
+    """Same seed and count on one and on two Dask workers: byte-identical manifests and files."""
+    runs = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        run_crowd(studio, out, 16, seed=9, min_distance=5.0, formats=("fdp", "glb", "png"), shard_size=3,
+                  workers=workers)
+        assert verify_crowd(out) == (16, [])
+        runs.append(out)
+    assert (runs[0] / "manifest.parquet").read_bytes() == (runs[1] / "manifest.parquet").read_bytes()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kill_minus_nine_then_resume(tmp_path, seed):
+    """Kill the whole run (driver and workers) at a random moment, start it again:
+    exactly N unique faces, every file there and matching its checksum, no temporary files."""
+    out = tmp_path / "crowd"
+    cmd = [sys.executable, "-m", "studio.cli", "crowd", "--count", "40", "--out", str(out), "--seed", "5",
+           "--formats", "fdp,png", "--shard-size", "4", "--workers", "2"]
+    rng = np.random.default_rng(seed)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # wait for the first finished shard, then a random moment more
+        deadline = time.monotonic() + 240
+        while not list(out.glob("manifest/part_*.parquet")):
+            if time.monotonic() > deadline or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        time.sleep(float(rng.uniform(0.0, 1.5)))
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    parts = len(list((out / "manifest").glob("part_*.parquet")))
+    assert 1 <= parts <= 10
+    assert not (out / "manifest.parquet").exists() or parts == 10
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "crowd of 40 faces" in done.stdout
+    assert verify_crowd(out) == (40, [])
+
+
+def test_crowd_cli_bad_input_writes_nothing(capsys, tmp_path):
+    out = tmp_path / "c"
+    for args, message in ((["--count", "0"], "count must be"), (["--count", "3", "--range", "nose"], "does not parse"),
+                          (["--count", "3", "--min-distance", "-2"], "min_distance"),
+                          (["--count", "3", "--formats", "fdp,obj"], "crowd formats"),
+                          (["--count", "3", "--formats", "png"], "always writes its FDP"),
+                          (["--count", "5", "--range", "face_width=10:11"], "meet the limits"),
+                          (["--count", "3", "--shard-size", "0"], "shard_size")):
+        code, _, err = run_cli(capsys, "crowd", "--out", out, *args)
+        assert code == 2 and message in err and err.count("\n") == 1, (args, err)
+        assert not out.exists()
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    code, _, err = run_cli(capsys, "crowd", "--out", tmp_path / "busy", "--count", "2")
+    assert code == 2 and "not empty" in err
+    assert sorted(p.name for p in (tmp_path / "busy").iterdir()) == ["notes.txt"]
