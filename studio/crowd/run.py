@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import numpy as np
 from ..errors import StudioError
 from ..io.atomic import write_bytes_atomic
 from .plan import CrowdPlan, plan_crowd
-from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path
+from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path, worker_studio
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +50,9 @@ class CrowdRun:
     skipped_shards: int
     manifest: Path
     closest_pair: float  #: smallest Mahalanobis distance between two faces
+    plan_s: float = 0.0  #: choosing the faces
+    startup_s: float = 0.0  #: starting the workers and building their studios
+    making_s: float = 0.0  #: making the shards
 
 
 def check_formats(formats) -> tuple[str, ...]:
@@ -167,7 +171,9 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
         raise StudioError("shard_size must be a whole number from 1 to 100,000")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 512):
         raise StudioError("workers must be a whole number from 1 to 512")
+    clock = time.perf_counter()
     plan = plan_crowd(studio, count, seed, sigma, min_distance, ranges)
+    plan_s = time.perf_counter() - clock
     out = Path(out)
     request = _request(count, plan.seed, plan.sigma, plan.min_distance, plan.ranges, formats, shard_size)
     _check_folder(out, request)
@@ -185,28 +191,42 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
         bar = progress(count) if progress else None
         if bar is not None:
             bar.update(count - sum(len(j.ids) for j in todo))
+        startup_s = making_s = 0.0
         try:
             if local:
+                clock = time.perf_counter()
                 for job in todo:
                     n = make_shard(job)
                     if bar is not None:
                         bar.update(n)
+                making_s = time.perf_counter() - clock
             elif todo:
-                _run_on_dask(todo, scheduler, workers, bar)
+                startup_s, making_s = _run_on_dask(todo, scheduler, workers, bar)
         finally:
             if bar is not None:
                 bar.close()
         manifest = combine_manifest(out, len(jobs))
     finally:
         lock.close()
-    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, plan.closest_pair())
+    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, plan.closest_pair(), plan_s,
+                    startup_s, making_s)
 
 
-def _run_on_dask(todo: list[ShardJob], scheduler, workers, bar) -> None:
+def _warm() -> None:
+    """Build the worker's studio and the engines a shard uses, before the shards come."""
+    studio = worker_studio()
+    studio.model, studio.measures, studio.calibrator  # noqa: B018 (built on first use)
+
+
+def _run_on_dask(todo: list[ShardJob], scheduler, workers, bar) -> tuple[float, float]:
     from dask.distributed import as_completed
 
+    clock = time.perf_counter()
     client, cluster = _client(scheduler, workers)
     try:
+        client.run(_warm)
+        startup_s = time.perf_counter() - clock
+        clock = time.perf_counter()
         n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
         window = IN_FLIGHT_PER_WORKER * n_workers
         pending = list(todo)
@@ -220,6 +240,7 @@ def _run_on_dask(todo: list[ShardJob], scheduler, workers, bar) -> None:
             if pending:
                 j = pending.pop(0)
                 running.add(client.submit(make_shard, j, key=f"crowd-shard-{j.shard}-{id(j)}", pure=False))
+        return startup_s, time.perf_counter() - clock
     finally:
         client.close()
         if cluster is not None:
