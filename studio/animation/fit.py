@@ -76,10 +76,10 @@ def load_action_units(path: str | None = None) -> tuple[ActionUnit, ...]:
         bad = [s for s in scans if s not in names]
         if bad or not scans:
             raise DataFileError(f"{where}: unknown ICT expression(s) {', '.join(bad) or '(none)'}")
-        joints = tuple(entry.get("joints", []))
-        if any(j not in JOINTS for j in joints):
+        joints = entry.get("joints", [])
+        if not isinstance(joints, list) or any(not isinstance(j, str) or j not in JOINTS for j in joints):
             raise DataFileError(f"{where}: joints must be among {', '.join(JOINTS)}")
-        out.append(ActionUnit(au=au, name=str(entry.get("name", au)), scans=scans, joints=joints))
+        out.append(ActionUnit(au=au, name=str(entry.get("name", au)), scans=scans, joints=tuple(joints)))
     if not out:
         raise DataFileError(f"{source.name}: no [[unit]] tables")
     return tuple(out)

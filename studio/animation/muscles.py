@@ -295,9 +295,11 @@ def parse_actuators(doc: dict, fdps: FeaturePointSet, where: str = ACTUATORS_FIL
         if region not in ACTUATOR_REGIONS:
             raise DataFileError(f"{label}: region must be one of {', '.join(ACTUATOR_REGIONS)}")
         direction = entry.get("direction")
-        if not isinstance(direction, list) or len(direction) != 3 or not np.isfinite(np.linalg.norm(direction)) \
+        if not isinstance(direction, list) or len(direction) != 3 \
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in direction) \
+                or not all(np.isfinite(x) and abs(x) <= 1e6 for x in direction) \
                 or np.linalg.norm(direction) < 1e-9:
-            raise DataFileError(f"{label}: direction must be three numbers, not all zero")
+            raise DataFileError(f"{label}: direction must be three finite numbers, not all zero")
         mirror = bool(entry.get("mirror", False))
         for suffix, flip in ((("_left", False), ("_right", True)) if mirror else (("", False),)):
             d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)

@@ -7,9 +7,10 @@ its Mahalanobis distance in the FDP model (the Euclidean distance of the
 scores in SD units) to every face already in the crowd is at least the
 minimum distance. The decision is made here, in one process, before any
 face is built: the crowd is the same whatever the number of workers, and a
-resumed run picks the same faces. A KD-tree over the faces accepted so far
-answers "is any face within the minimum distance?" per batch of candidates;
-inside a batch the few pairs are compared directly.
+resumed run picks the same faces. A blocked exact search over the faces
+accepted so far answers "is any face within the minimum distance?" per batch
+of candidates (see :class:`_Accepted`); inside a batch the pairs are
+compared directly.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import StudioError
 from ..population.sampling import check_seed, check_sigma, truncated_normal_batch
@@ -38,19 +38,66 @@ class CrowdPlan:
     ranges: dict[str, tuple[float, float]]
     candidates: np.ndarray  #: (N,) int, candidate index of face id k
     scores: np.ndarray  #: (N, t) float, PCA scores in SD units
-    measures: np.ndarray  #: (N, m) float, every measure of rules/measures.toml
+    measures: np.ndarray  #: (N, m) float, every measure of rules/measures.toml (NaN without ranges)
     measure_names: tuple[str, ...]
     tried: int  #: candidates scored (whole batches)
+    closest: float = float("nan")  #: smallest distance between two faces (NaN: not checked, min_distance 0)
 
     def __len__(self) -> int:
         return len(self.candidates)
 
     def closest_pair(self) -> float:
-        """Smallest Mahalanobis distance between two faces of the crowd (inf for one face)."""
-        if len(self) < 2:
-            return float("inf")
-        d, _ = cKDTree(self.scores).query(self.scores, k=2)
-        return float(d[:, 1].min())
+        """Smallest Mahalanobis distance between two faces of the crowd
+        (as found while planning; NaN when no minimum distance was asked)."""
+        return self.closest
+
+
+class _Accepted:
+    """The scores of the faces accepted so far, and exact "any within r?" queries.
+
+    The model has some 30 components: in that many dimensions a KD-tree prunes
+    little (100,000 faces took minutes), while a blocked matrix product finds
+    every squared distance of a batch to the accepted faces at BLAS speed.
+    Candidates whose distance lies within ``EDGE`` of the limit are decided by
+    direct differences instead, so the decision does not depend on how BLAS
+    sums (threads, machine): the same crowd everywhere.
+    """
+
+    BLOCK = 8_192  #: accepted faces per matrix product
+    EDGE = 1e-6  #: squared-distance band decided exactly
+
+    def __init__(self, capacity: int, dims: int):
+        self.z = np.empty((capacity, dims))
+        self.minus_2z = np.empty((capacity, dims))
+        self.sq = np.empty(capacity)
+        self.n = 0
+        self.closest = np.inf  #: smallest distance between two accepted faces
+
+    def add(self, points: np.ndarray, nearest: np.ndarray) -> None:
+        k = len(points)
+        self.z[self.n:self.n + k] = points
+        self.minus_2z[self.n:self.n + k] = -2.0 * points
+        self.sq[self.n:self.n + k] = np.einsum("ij,ij->i", points, points)
+        self.n += k
+        if k:
+            self.closest = min(self.closest, float(np.sqrt(max(nearest.min(), 0.0))))
+
+    def nearest_sq(self, z: np.ndarray, limit_sq: float) -> np.ndarray:
+        """(n,) squared distance of each row of ``z`` to its nearest accepted face
+        (exact wherever it is within EDGE of ``limit_sq``)."""
+        out = np.full(len(z), np.inf)
+        sq = np.einsum("ij,ij->i", z, z)
+        for lo in range(0, self.n, self.BLOCK):
+            hi = min(lo + self.BLOCK, self.n)
+            # |z - b|^2 = |z|^2 + (|b|^2 - 2 z.b): the bracket per pair, |z|^2 per row
+            d2 = z @ self.minus_2z[lo:hi].T
+            d2 += self.sq[None, lo:hi]
+            row = d2.min(axis=1) + sq
+            for i in np.flatnonzero(np.abs(row - limit_sq) < self.EDGE):
+                near = lo + np.flatnonzero(d2[i] + sq[i] < limit_sq + self.EDGE)
+                row[i] = np.sum((self.z[near] - z[i]) ** 2, axis=1).min()
+            np.minimum(out, row, out=out)
+        return out
 
 
 def check_ranges(ranges: dict, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
@@ -129,37 +176,41 @@ def plan_crowd(studio, count: int, seed: int = 0, sigma: float = 3.0, min_distan
     model = studio.model
     t = model.n_components
     chosen_idx, chosen_scores, chosen_measures = [], [], []
-    tree, tree_size = None, 0
+    accepted = _Accepted(count, t)
+    limit_sq = min_distance ** 2
     start, limit = 0, MAX_TRIES_PER_FACE * count
     while len(chosen_idx) < count and start < limit:
         n = min(BATCH, limit - start)
         z = truncated_normal_batch(seed, start, n, t, sigma)
-        # the FDP sets of `face-studio random` faces start .. start + n - 1
-        points = rigid_consistent(model.reconstruct(z * model.sigma), studio.parts, studio.feature_points,
-                                  studio.mesh.vertices)
-        m = measures.evaluate(points)
-        ok = np.all((m[:, columns] >= lows) & (m[:, columns] <= highs), axis=1) if columns else np.ones(n, bool)
-        if min_distance > 0 and tree is not None:
-            near = tree.query(z, k=1, distance_upper_bound=min_distance)[0]
-            ok &= ~(near < min_distance)
+        if columns:
+            # the FDP sets of `face-studio random` faces start .. start + n - 1, measured
+            points = rigid_consistent(model.reconstruct(z * model.sigma), studio.parts, studio.feature_points,
+                                      studio.mesh.vertices)
+            m = measures.evaluate(points)
+            ok = np.all((m[:, columns] >= lows) & (m[:, columns] <= highs), axis=1)
+        else:  # no ranges: the workers measure the faces they make
+            m = np.full((n, len(names)), np.nan)
+            ok = np.ones(n, bool)
+        nearest = accepted.nearest_sq(z, limit_sq) if min_distance > 0 else np.full(n, np.inf)
+        ok &= ~(nearest < limit_sq)
         batch_kept = []
         for i in np.flatnonzero(ok):
             if min_distance > 0 and batch_kept:
-                d = np.linalg.norm(z[batch_kept] - z[i], axis=1)
-                if (d < min_distance).any():
+                d2 = np.sum((z[batch_kept] - z[i]) ** 2, axis=1)  # the batch's own, directly
+                if (d2 < limit_sq).any():
                     continue
+                nearest[i] = min(nearest[i], float(d2.min()))
             batch_kept.append(int(i))
             if len(chosen_idx) + len(batch_kept) == count:
                 break
         chosen_idx += [start + i for i in batch_kept]
         chosen_scores.append(z[batch_kept])
         chosen_measures.append(m[batch_kept])
-        if min_distance > 0 and len(chosen_idx) > tree_size:
-            tree = cKDTree(np.concatenate(chosen_scores))
-            tree_size = len(chosen_idx)
+        accepted.add(z[batch_kept], nearest[batch_kept])
         start += n
     if len(chosen_idx) < count:
         raise StudioError(f"only {len(chosen_idx)} of {count} faces meet the limits among {start:,} candidates "
                           f"(min distance {min_distance:g}, ranges {ranges or 'none'}): widen them")
     return CrowdPlan(seed, sigma, min_distance, ranges, np.array(chosen_idx, dtype=np.int64),
-                     np.concatenate(chosen_scores), np.concatenate(chosen_measures), names, start)
+                     np.concatenate(chosen_scores), np.concatenate(chosen_measures), names, start,
+                     accepted.closest if min_distance > 0 else float("nan"))

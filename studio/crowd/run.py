@@ -248,18 +248,26 @@ def _run_on_dask(todo: list[ShardJob], scheduler, workers, bar) -> tuple[float, 
 
 
 def combine_manifest(out: str | Path, shards: int) -> Path:
-    """``manifest.parquet``: every shard's part, sorted by face id (written atomically)."""
-    import io
-
-    import pyarrow as pa
+    """``manifest.parquet``: every shard's part in shard order, which is face-id
+    order (written atomically, one part in memory at a time)."""
     import pyarrow.parquet as pq
 
+    from ..io.atomic import atomic_path
+
     out = Path(out)
-    parts = [pq.read_table(part_path(out, k)) for k in range(shards)]
-    table = pa.concat_tables(parts).sort_by("id")
-    buf = io.BytesIO()
-    pq.write_table(table, buf)
-    return write_bytes_atomic(out / "manifest.parquet", buf.getvalue())
+    final = out / "manifest.parquet"
+    with atomic_path(final) as tmp:
+        writer = None
+        try:
+            for k in range(shards):
+                table = pq.read_table(part_path(out, k))
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
+    return final
 
 
 def verify_crowd(out: str | Path) -> tuple[int, list[str]]:

@@ -34,6 +34,23 @@ def worker_studio():
     return _studio
 
 
+_sequences: dict = {}
+
+
+def _thumbnails(face, size: int):
+    """The worker's frame sequence for thumbnails (one per size, kept for the process).
+
+    A frame sequence, not the still renderer: its pixels depend on the vertices
+    alone, while pyrender's scene cache let a pixel depend on which face a
+    worker had drawn first, and a crowd must come out byte-identical
+    whatever the number of workers.
+    """
+    key = (size, face.appearance)
+    if key not in _sequences:
+        _sequences[key] = face.frame_sequence("three_quarter", size)
+    return _sequences[key]
+
+
 @dataclass(frozen=True)
 class ShardJob:
     """What a worker needs to make one shard (small: a few kB per 100 faces)."""
@@ -103,7 +120,7 @@ def make_shard(job: ShardJob) -> int:
         if "png" in job.formats:
             # drawn at twice the size without multisampling, then reduced: smoother
             # than 4x multisampling at the size itself, and faster
-            big = face.render_vertices(face.vertices, "three_quarter", 2 * job.thumbnail_size, antialias=False)
+            big = _thumbnails(face, 2 * job.thumbnail_size).render(face.vertices)
             buf = io.BytesIO()
             Image.fromarray(big).resize((job.thumbnail_size,) * 2, Image.LANCZOS).save(buf, format="PNG")
             files["thumbnail"] = (f"{name}.png", buf.getvalue())

@@ -8,6 +8,8 @@ studio works in millimetres, so lengths are scaled by 10 on loading.
 from __future__ import annotations
 
 import hashlib
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from pathlib import Path
@@ -180,6 +182,61 @@ def archive_sha256(path: Path | None = None) -> str:
     return digest.hexdigest()
 
 
+def _check_archive(a: dict[str, np.ndarray], name: str) -> None:
+    """Shapes, types, finiteness and index ranges of the archive's arrays (a
+    damaged or foreign archive fails here, with the array named)."""
+
+    def fail(what: str) -> None:
+        raise DataFileError(f"{name}: {what}")
+
+    def numeric(key: str, ndim: int, integer: bool = False) -> np.ndarray:
+        arr = a[key]
+        kind = "iu" if integer else "fiu"
+        if arr.dtype.kind not in kind or arr.ndim != ndim:
+            fail(f"'{key}' must be a {ndim}-D {'integer' if integer else 'number'} array, "
+                 f"not {arr.ndim}-D {arr.dtype}")
+        if not integer and not np.isfinite(arr).all():
+            fail(f"'{key}' has NaN or infinite values")
+        return arr
+
+    def in_range(key: str, arr: np.ndarray, low: int, high: int) -> None:
+        if arr.size and (arr.min() < low or arr.max() >= high):
+            fail(f"'{key}' has indices outside {low}..{high - 1}")
+
+    v = numeric("vertices", 2)
+    if v.shape[1:] != (3,) or not len(v):
+        fail(f"'vertices' must be (V, 3), not {v.shape}")
+    n = len(v)
+    faces, face_uvs = numeric("faces", 2, True), numeric("face_uvs", 2, True)
+    if faces.shape[1:] != (4,) or faces.shape != face_uvs.shape:
+        fail(f"'faces' and 'face_uvs' must both be (F, 4), not {faces.shape} and {face_uvs.shape}")
+    in_range("faces", faces, -1, n)
+    if (faces[:, :3] < 0).any():
+        fail("'faces' has a face with fewer than three corners")
+    uvs = numeric("uvs", 2)
+    if uvs.shape[1:] != (2,):
+        fail(f"'uvs' must be (n, 2), not {uvs.shape}")
+    in_range("face_uvs", face_uvs, -1, len(uvs))
+    for key in ("materials", "group_names", "expression_names", "identity_names"):
+        if a[key].dtype.kind not in "US" or a[key].ndim != 1:
+            fail(f"'{key}' must be a list of names")
+    material = numeric("face_material", 1, True)
+    if len(material) != len(faces):
+        fail(f"'face_material' has {len(material)} entries for {len(faces)} faces")
+    in_range("face_material", material, 0, len(a["materials"]))
+    ranges = numeric("group_ranges", 2, True)
+    if ranges.shape != (len(a["group_names"]), 2) or (ranges[:, 0] > ranges[:, 1]).any():
+        fail("'group_ranges' must be one inclusive (first, last) pair per group name")
+    in_range("group_ranges", ranges, 0, n)
+    deltas = numeric("identity_deltas", 3)
+    if deltas.shape[1:] != (n, 3):
+        fail(f"'identity_deltas' must be (modes, {n}, 3), not {deltas.shape}")
+    landmarks = numeric("landmarks_multipie68", 1, True)
+    if landmarks.shape != (68,):
+        fail(f"'landmarks_multipie68' must hold 68 vertex indices, not {landmarks.shape}")
+    in_range("landmarks_multipie68", landmarks, 0, n)
+
+
 @lru_cache(maxsize=2)
 def load_generic_mesh(path: str | None = None) -> GenericMesh:
     """Load (once) the generic head from the vendored ICT archive.
@@ -195,34 +252,46 @@ def load_generic_mesh(path: str | None = None) -> GenericMesh:
     """
     source = Path(path) if path else archive_path()
     try:
-        archive = np.load(source, allow_pickle=False)
+        handle = open(source, "rb")
     except FileNotFoundError:
         raise DataFileError(f"generic face archive not found: {source}") from None
-    except (OSError, ValueError) as exc:
-        raise DataFileError(f"cannot read generic face archive {source.name}: {exc}") from None
-    with archive:
-        missing = [k for k in _REQUIRED if k not in archive.files]
-        if missing:
-            raise DataFileError(f"{source.name}: missing arrays {', '.join(missing)}")
-        scale = np.float32(MM_PER_CM)
-        ranges = archive["group_ranges"]
-        groups = {
-            str(n): (int(a), int(b) + 1)  # the archive's ranges are inclusive
-            for n, (a, b) in zip(archive["group_names"], ranges)
-        }
-        mesh = GenericMesh(
-            vertices=archive["vertices"].astype(np.float64) * MM_PER_CM,
-            faces=archive["faces"].astype(np.int32),
-            uvs=archive["uvs"].astype(np.float32),
-            face_uvs=archive["face_uvs"].astype(np.int32),
-            face_material=archive["face_material"].astype(np.int8),
-            materials=tuple(str(m) for m in archive["materials"]),
-            groups=groups,
-            identity_deltas=archive["identity_deltas"] * scale,
-            expression_names=tuple(str(n) for n in archive["expression_names"]),
-            landmarks68=archive["landmarks_multipie68"].astype(np.int64),
-            source=source,
-        )
+    except OSError as exc:
+        raise DataFileError(f"cannot read generic face archive {source.name}: {exc.strerror or exc}") from None
+    # the file is ours to close, whatever np.load makes of it
+    with handle:
+        try:
+            archive = np.load(handle, allow_pickle=False)
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise DataFileError(f"cannot read generic face archive {source.name}: {exc}") from None
+        if not hasattr(archive, "files"):
+            raise DataFileError(f"{source.name}: not an .npz archive of arrays")
+        try:
+            with archive:
+                missing = [k for k in _REQUIRED if k not in archive.files]
+                if missing:
+                    raise DataFileError(f"{source.name}: missing arrays {', '.join(missing)}")
+                a = {k: archive[k] for k in _REQUIRED}
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+            raise DataFileError(f"{source.name}: a damaged array ({type(exc).__name__}: {exc})") from None
+    _check_archive(a, source.name)
+    scale = np.float32(MM_PER_CM)
+    groups = {
+        str(n): (int(lo), int(hi) + 1)  # the archive's ranges are inclusive
+        for n, (lo, hi) in zip(a["group_names"], a["group_ranges"])
+    }
+    mesh = GenericMesh(
+        vertices=a["vertices"].astype(np.float64) * MM_PER_CM,
+        faces=a["faces"].astype(np.int32),
+        uvs=a["uvs"].astype(np.float32),
+        face_uvs=a["face_uvs"].astype(np.int32),
+        face_material=a["face_material"].astype(np.int8),
+        materials=tuple(str(m) for m in a["materials"]),
+        groups=groups,
+        identity_deltas=a["identity_deltas"].astype(np.float32) * scale,
+        expression_names=tuple(str(n) for n in a["expression_names"]),
+        landmarks68=a["landmarks_multipie68"].astype(np.int64),
+        source=source,
+    )
     for arr in (mesh.vertices, mesh.identity_deltas):
         arr.setflags(write=False)
     return mesh
