@@ -84,3 +84,86 @@ def test_actuator_direction_must_be_numbers(tmp_path):
         bad = text.replace("direction = [1.0, 0.0, 0.0]", f"direction = {value}", 1)
         with pytest.raises(DataFileError, match="direction must be three finite numbers"):
             load_actuators.__wrapped__(str(_write(tmp_path, "act.toml", bad.encode())))
+
+
+def test_fap_whole_numbers_beyond_a_c_long_are_rejected(tmp_path):
+    from studio.errors import DataFileError
+    from studio.io.fap_file import read_fap
+
+    text = TARGETS["fap"].seeds[0].decode()
+    lines = text.splitlines()
+    # the first frame's data line: a viseme code no C long holds
+    for k, line in enumerate(lines[1:], 1):
+        tokens = line.split()
+        if len(tokens) > 4 and not line.startswith("#") and k % 2 == 0:
+            tokens[1] = "9" * 30
+            lines[k] = " ".join(tokens)
+            break
+    data = "\n".join(lines).encode()
+    with pytest.raises(DataFileError):
+        read_fap(_write(tmp_path, "t.fap", data))
+
+
+@pytest.mark.parametrize("kind", ["pts", "json"])
+def test_landmarks_far_beyond_any_image_are_rejected(tmp_path, kind):
+    import json
+
+    import numpy as np
+
+    from studio.errors import StudioError
+    from studio.photo.landmark_file import landmarks_document, read_landmarks
+
+    p = np.random.default_rng(0).uniform(10, 200, (68, 2)).round(2).tolist()
+    # the outer eye corners far away (written by hand: the writers refuse such points)
+    p[36], p[45] = [1e308, 1e308], [-1e308, 1e308]
+    if kind == "pts":
+        data = ("version: 1\nn_points: 68\n{\n" + "".join(f"{x!r} {y!r}\n" for x, y in p) + "}\n").encode()
+    else:
+        doc = landmarks_document(np.zeros((68, 2)) + 50 + np.arange(68)[:, None])
+        doc["points"] = p
+        data = json.dumps(doc).encode()
+    with pytest.raises(StudioError, match="beyond"):
+        read_landmarks(_write(tmp_path, f"l.{kind}", data))
+
+
+def test_mesh_archive_with_an_unknown_compression_method(tmp_path):
+    from studio.errors import DataFileError
+    from studio.generic.mesh import load_generic_mesh
+
+    data = bytearray(TARGETS["mesh_archive"].seeds[0])
+    assert data[:4] == b"PK\x03\x04"
+    data[8:10] = (99).to_bytes(2, "little")  # the first member's compression method (zipfile: not supported)
+    central = data.find(b"PK\x01\x02")
+    data[central + 10:central + 12] = (99).to_bytes(2, "little")
+    with pytest.raises(DataFileError, match="archive|damaged"):
+        load_generic_mesh.__wrapped__(str(_write(tmp_path, "m.npz", bytes(data))))
+
+
+@pytest.mark.parametrize("file, loader, good, bad, message", [
+    ("action_units.toml", "studio.animation.fit:load_action_units", 'scans = ["browInnerUp_L", "browInnerUp_R"]',
+     "scans = [1, 2]", "unknown ICT expression"),
+    ("parts.toml", "studio.calibration.rigid:load_rigid_parts", 'groups = ["sclera_left", "iris_left"]',
+     "groups = [7]", "unknown vertex group"),
+    ("parts.toml", "studio.calibration.rigid:load_rigid_parts", 'groups = ["sclera_left", "iris_left"]',
+     "groups = []", "no vertex groups"),
+    ("muscles.toml", "studio.animation.muscles:load_muscles", "weights = [0.5, 0.5]",
+     'weights = [[0.5], "x"]', "weights must be finite numbers"),
+    ("muscles.toml", "studio.animation.muscles:load_muscles", "offset_mm = [-0.46, 2.91, -0.86]",
+     "offset_mm = [1e309, 0, 0]", "offset_mm must be three finite numbers"),
+    ("actuators.toml", "studio.animation.muscles:load_actuators", "direction = [1.0, 0.0, 0.0]",
+     "direction = [99999999999999999999999999999999999999999, 0, 0]", "direction must be three finite"),
+])
+def test_data_file_values_of_the_wrong_kind(tmp_path, file, loader, good, bad, message):
+    """Crashes the fuzzer found in the data files' loaders: each is now a one-line error."""
+    import importlib
+
+    from studio.errors import DataFileError
+    from studio.paths import generic_face_dir
+
+    module, name = loader.split(":")
+    load = getattr(importlib.import_module(module), name)
+    load = getattr(load, "__wrapped__", load)
+    text = (generic_face_dir() / file).read_text()
+    assert good in text
+    with pytest.raises(DataFileError, match=message):
+        load(str(_write(tmp_path, file, text.replace(good, bad, 1).encode())))

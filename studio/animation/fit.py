@@ -73,7 +73,7 @@ def load_action_units(path: str | None = None) -> tuple[ActionUnit, ...]:
         where = f"{source.name}: unit #{k + 1}"
         au = require(entry, "au", str, where)
         scans = tuple(require(entry, "scans", list, where))
-        bad = [s for s in scans if s not in names]
+        bad = [str(s) for s in scans if not isinstance(s, str) or s not in names]
         if bad or not scans:
             raise DataFileError(f"{where}: unknown ICT expression(s) {', '.join(bad) or '(none)'}")
         joints = entry.get("joints", [])

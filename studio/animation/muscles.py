@@ -77,12 +77,15 @@ def _anchor(table, fdps: FeaturePointSet, where: str, mirror: bool) -> Anchor:
     points = require(table, "points", list, where)
     weights = table.get("weights", [1.0 / len(points)] * len(points) if points else [])
     offset = table.get("offset_mm", [0.0, 0.0, 0.0])
-    if not points or len(weights) != len(points):
-        raise DataFileError(f"{where}: 'points' and 'weights' must be non-empty and of equal length")
+    if not points or not isinstance(weights, list) or len(weights) != len(points):
+        raise DataFileError(f"{where}: 'points' and 'weights' must be non-empty lists of equal length")
+    if any(isinstance(w, bool) or not isinstance(w, (int, float)) or not abs(w) <= 1e6 for w in weights):
+        raise DataFileError(f"{where}: weights must be finite numbers")
     if abs(sum(weights) - 1.0) > 1e-9:
         raise DataFileError(f"{where}: weights sum to {sum(weights):g}, not 1")
-    if len(offset) != 3 or not all(isinstance(x, (int, float)) for x in offset):
-        raise DataFileError(f"{where}: offset_mm must be three numbers")
+    if not isinstance(offset, list) or len(offset) != 3 \
+            or not all(not isinstance(x, bool) and isinstance(x, (int, float)) and abs(x) <= 1e6 for x in offset):
+        raise DataFileError(f"{where}: offset_mm must be three finite numbers")
     rows = []
     for pid in points:
         try:
@@ -297,7 +300,7 @@ def parse_actuators(doc: dict, fdps: FeaturePointSet, where: str = ACTUATORS_FIL
         direction = entry.get("direction")
         if not isinstance(direction, list) or len(direction) != 3 \
                 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in direction) \
-                or not all(np.isfinite(x) and abs(x) <= 1e6 for x in direction) \
+                or not all(abs(x) <= 1e6 for x in direction) \
                 or np.linalg.norm(direction) < 1e-9:
             raise DataFileError(f"{label}: direction must be three finite numbers, not all zero")
         mirror = bool(entry.get("mirror", False))

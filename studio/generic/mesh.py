@@ -8,6 +8,7 @@ studio works in millimetres, so lengths are scaled by 10 on loading.
 from __future__ import annotations
 
 import hashlib
+import struct
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -125,12 +126,13 @@ class GenericMesh:
         return slice(start, stop)
 
     def group_indices(self, names: list[str] | tuple[str, ...]) -> np.ndarray:
-        """Sorted vertex indices of the union of named groups."""
-        parts = [np.arange(*self.groups[n]) for n in names if n in self.groups]
-        missing = [n for n in names if n not in self.groups]
+        """Sorted vertex indices of the union of named groups (at least one)."""
+        missing = [str(n) for n in names if not isinstance(n, str) or n not in self.groups]
         if missing:
             raise DataFileError(f"unknown vertex group(s): {', '.join(missing)}")
-        return np.unique(np.concatenate(parts))
+        if not names:
+            raise DataFileError("no vertex groups named")
+        return np.unique(np.concatenate([np.arange(*self.groups[n]) for n in names]))
 
     def material_index(self, name: str) -> int:
         """Index of a material by name."""
@@ -180,6 +182,11 @@ def archive_sha256(path: Path | None = None) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+#: What reading a damaged .npz can raise (zip headers, compression, .npy headers, sizes).
+_DAMAGED = (OSError, ValueError, EOFError, KeyError, OverflowError, MemoryError, NotImplementedError,
+            RuntimeError, struct.error, zipfile.BadZipFile, zlib.error)
 
 
 def _check_archive(a: dict[str, np.ndarray], name: str) -> None:
@@ -261,7 +268,7 @@ def load_generic_mesh(path: str | None = None) -> GenericMesh:
     with handle:
         try:
             archive = np.load(handle, allow_pickle=False)
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        except _DAMAGED as exc:
             raise DataFileError(f"cannot read generic face archive {source.name}: {exc}") from None
         if not hasattr(archive, "files"):
             raise DataFileError(f"{source.name}: not an .npz archive of arrays")
@@ -271,7 +278,7 @@ def load_generic_mesh(path: str | None = None) -> GenericMesh:
                 if missing:
                     raise DataFileError(f"{source.name}: missing arrays {', '.join(missing)}")
                 a = {k: archive[k] for k in _REQUIRED}
-        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        except _DAMAGED as exc:
             raise DataFileError(f"{source.name}: a damaged array ({type(exc).__name__}: {exc})") from None
     _check_archive(a, source.name)
     scale = np.float32(MM_PER_CM)

@@ -62,11 +62,18 @@ class FapTrack:
                    expressions=np.zeros((n, 4), dtype=int))
 
 
+#: Largest magnitude of a whole number in a .fap file (they are small codes and intensities).
+MAX_INT = 2**31 - 1
+
+
 def _ints(tokens, where):
     try:
-        return [int(t) for t in tokens]
+        values = [int(t) for t in tokens]
     except ValueError:
         raise DataFileError(f"{where}: expected whole numbers, got {' '.join(tokens)!r}") from None
+    if any(abs(v) > MAX_INT for v in values):
+        raise DataFileError(f"{where}: a whole number beyond ±{MAX_INT}")
+    return values
 
 
 def parse_fap(text: str, where: str = "FAP file") -> FapTrack:

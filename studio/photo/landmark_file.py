@@ -71,6 +71,10 @@ def read_landmarks(source: str | Path | bytes, image_size: tuple[int, int] | Non
     return check_landmarks(points, image_size, name, allow_missing)
 
 
+#: Largest landmark coordinate accepted, pixels (photos are at most 50 megapixels).
+MAX_COORDINATE = 1e6
+
+
 def check_landmarks(points, image_size: tuple[int, int] | None = None, name: str = "landmarks",
                     allow_missing: bool = False) -> np.ndarray:
     """Validate a (68, 2) landmark array (count, finite, inside the image);
@@ -86,6 +90,8 @@ def check_landmarks(points, image_size: tuple[int, int] | None = None, name: str
         raise StudioError(f"{name}: a landmark has a NaN or infinite coordinate")
     if np.isnan(p[seen]).any() or (np.isnan(p).any(axis=1) != np.isnan(p).all(axis=1)).any():
         raise StudioError(f"{name}: a landmark has one coordinate missing")
+    if np.abs(p[seen]).max(initial=0.0) > MAX_COORDINATE:
+        raise StudioError(f"{name}: a landmark lies beyond {MAX_COORDINATE:g} pixels: not image coordinates")
     if seen.sum() < PHOTO_MIN_VISIBLE:
         raise StudioError(f"{name}: only {int(seen.sum())} landmarks seen; at least {PHOTO_MIN_VISIBLE} needed")
     if image_size is not None:
