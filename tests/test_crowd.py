@@ -154,3 +154,20 @@ def test_crowd_cli_bad_input_writes_nothing(capsys, tmp_path):
     code, _, err = run_cli(capsys, "crowd", "--out", tmp_path / "busy", "--count", "2")
     assert code == 2 and "not empty" in err
     assert sorted(p.name for p in (tmp_path / "busy").iterdir()) == ["notes.txt"]
+
+
+def test_crowd_on_an_existing_cluster(studio, tmp_path):
+    """--scheduler: the shards go to a cluster someone else started."""
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        result = run_crowd(studio, tmp_path / "c", 6, seed=4, formats=("fdp",), shard_size=2,
+                           scheduler=cluster.scheduler_address)
+    assert result.made_shards == 3
+    assert verify_crowd(tmp_path / "c") == (6, [])
+
+
+def test_unreachable_scheduler_is_a_one_line_error(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "crowd", "--count", "2", "--out", tmp_path / "c", "--formats", "fdp",
+                           "--scheduler", "tcp://127.0.0.1:9")
+    assert code == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err and err.count("\n") == 1

@@ -131,7 +131,7 @@ def _client(scheduler: str | None, workers: int | None):
 
     if scheduler:
         try:
-            return Client(scheduler, timeout="10s"), None
+            return Client(scheduler, timeout="5s"), None
         except (OSError, TimeoutError) as exc:
             raise StudioError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
@@ -177,16 +177,25 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
     out = Path(out)
     request = _request(count, plan.seed, plan.sigma, plan.min_distance, plan.ranges, formats, shard_size)
     _check_folder(out, request)
+    jobs = _jobs(out, plan, formats, shard_size)
+    # the cluster first: an unreachable scheduler leaves nothing written
+    client = cluster = None
+    clock = time.perf_counter()
+    if not local and any(not part_path(out, j.shard).is_file() for j in jobs):
+        client, cluster = _client(scheduler, workers)
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest").mkdir(exist_ok=True)
-    lock = _lock(out)
+    try:
+        lock = _lock(out)
+    except BaseException:
+        _close(client, cluster)
+        raise
     try:
         if not (out / "crowd.json").is_file():
             write_bytes_atomic(out / "crowd.json", (json.dumps(request, indent=2) + "\n").encode())
         removed = _remove_leftovers(out)
         if removed:
             log.info("removed %d temporary files of an interrupted run", removed)
-        jobs = _jobs(out, plan, formats, shard_size)
         todo = [j for j in jobs if not part_path(out, j.shard).is_file()]
         bar = progress(count) if progress else None
         if bar is not None:
@@ -201,13 +210,14 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
                         bar.update(n)
                 making_s = time.perf_counter() - clock
             elif todo:
-                startup_s, making_s = _run_on_dask(todo, scheduler, workers, bar)
+                startup_s, making_s = _run_on_dask(client, todo, bar, clock)
         finally:
             if bar is not None:
                 bar.close()
         manifest = combine_manifest(out, len(jobs))
     finally:
         lock.close()
+        _close(client, cluster)
     return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, plan.closest_pair(), plan_s,
                     startup_s, making_s)
 
@@ -218,33 +228,37 @@ def _warm() -> None:
     studio.model, studio.measures, studio.calibrator  # noqa: B018 (built on first use)
 
 
-def _run_on_dask(todo: list[ShardJob], scheduler, workers, bar) -> tuple[float, float]:
+def _close(client, cluster) -> None:
+    if client is not None:
+        client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _run_on_dask(client, todo: list[ShardJob], bar, started: float) -> tuple[float, float]:
+    """Make the shards on the client's workers, a few per worker at a time.
+    Returns (start-up, making) seconds; start-up counts from ``started``."""
     from dask.distributed import as_completed
 
+    client.run(_warm)
+    startup_s = time.perf_counter() - started
     clock = time.perf_counter()
-    client, cluster = _client(scheduler, workers)
-    try:
-        client.run(_warm)
-        startup_s = time.perf_counter() - clock
-        clock = time.perf_counter()
-        n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
-        window = IN_FLIGHT_PER_WORKER * n_workers
-        pending = list(todo)
-        running = as_completed([client.submit(make_shard, j, key=f"crowd-shard-{j.shard}-{id(j)}", pure=False)
-                                for j in pending[:window]])
-        pending = pending[window:]
-        for future in running:
-            n = future.result()  # a worker's exception is raised here
-            if bar is not None:
-                bar.update(n)
-            if pending:
-                j = pending.pop(0)
-                running.add(client.submit(make_shard, j, key=f"crowd-shard-{j.shard}-{id(j)}", pure=False))
-        return startup_s, time.perf_counter() - clock
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
+    window = IN_FLIGHT_PER_WORKER * n_workers
+    pending = list(todo)
+
+    def submit(job):
+        return client.submit(make_shard, job, key=f"crowd-shard-{job.shard}-{id(job)}", pure=False)
+
+    running = as_completed([submit(j) for j in pending[:window]])
+    pending = pending[window:]
+    for future in running:
+        n = future.result()  # a worker's exception is raised here
+        if bar is not None:
+            bar.update(n)
+        if pending:
+            running.add(submit(pending.pop(0)))
+    return startup_s, time.perf_counter() - clock
 
 
 def combine_manifest(out: str | Path, shards: int) -> Path:
