@@ -160,7 +160,11 @@ def test_crowd_on_an_existing_cluster(studio, tmp_path):
     """--scheduler: the shards go to a cluster someone else started."""
     from dask.distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    from studio.crowd.run import plain_main
+
+    with plain_main():
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None)
+    with cluster:
         result = run_crowd(studio, tmp_path / "c", 6, seed=4, formats=("fdp",), shard_size=2,
                            scheduler=cluster.scheduler_address)
     assert result.made_shards == 3
@@ -171,3 +175,18 @@ def test_unreachable_scheduler_is_a_one_line_error(capsys, tmp_path):
     code, _, err = run_cli(capsys, "crowd", "--count", "2", "--out", tmp_path / "c", "--formats", "fdp",
                            "--scheduler", "tcp://127.0.0.1:9")
     assert code == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err and err.count("\n") == 1
+
+
+def test_workers_start_under_a_foreign_main_script(studio, tmp_path, monkeypatch):
+    """Spawned workers re-run the parent's __main__: under Streamlit (or after an
+    AppTest) that is a page script, which must not stop the workers."""
+    import types
+
+    page = tmp_path / "page.py"
+    page.write_text("raise SystemExit('a page script ran in a worker')\n")
+    main = types.ModuleType("__main__")
+    main.__file__, main.__spec__ = str(page), None
+    monkeypatch.setitem(sys.modules, "__main__", main)
+    run_crowd(studio, tmp_path / "c", 4, seed=1, formats=("fdp",), shard_size=2, workers=1)
+    assert verify_crowd(tmp_path / "c") == (4, [])
+    assert sys.modules["__main__"] is main

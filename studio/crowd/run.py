@@ -13,10 +13,13 @@ crowd is the same whatever the number of workers.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import sys
 import time
+import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -129,15 +132,38 @@ def _client(scheduler: str | None, workers: int | None):
     """A Dask client: of the cluster at ``scheduler``, or of a new LocalCluster."""
     from dask.distributed import Client, LocalCluster
 
+    # Dask logs every worker's start and stop at INFO: shown only when the
+    # caller asked for INFO (face-studio -v)
+    if logging.getLogger().getEffectiveLevel() > logging.INFO:
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler:
         try:
             return Client(scheduler, timeout="5s"), None
         except (OSError, TimeoutError) as exc:
             raise StudioError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR, env=dict(WORKER_ENV))
+    with plain_main():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, env=dict(WORKER_ENV))
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def plain_main():
+    """Start worker processes with an empty ``__main__``.
+
+    Worker processes are spawned, and a spawned child first re-runs the
+    parent's main script. Under Streamlit (or its AppTest) that is a page
+    script, which fails outside it; the workers need nothing from it (the
+    shard task is imported from :mod:`studio.crowd.shard`).
+    """
+    original = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        if original is not None:
+            sys.modules["__main__"] = original
 
 
 def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_distance: float = 0.0,
