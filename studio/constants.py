@@ -290,3 +290,26 @@ SPEECH_HEAD_PERIOD_S = 1.5
 #: Longest text one clip takes (characters, about 1 minute of speech per
 #: 1,000): beyond it a clip is better made in parts.
 SPEECH_MAX_CHARS = 100_000
+#: Coarticulation is computed over blocks of this many frames, each with the
+#: segments whose dominance reaches it: a dominance beyond REACH_SCALES time
+#: scales of its centre (below exp(-50) of its peak) is left out.
+COARTICULATION_BLOCK_FRAMES = 512
+COARTICULATION_REACH_SCALES = 50.0
+
+# --- bounded least squares (studio/animation/bounded.py) --------------------
+#: Active-set rounds of the warm-started solver before it hands a frame's
+#: problem to scipy's BVLS, and its optimality tolerance (relative to the
+#: size of the gradient's terms).
+BOUNDED_MAX_ROUNDS = 12
+BOUNDED_KKT_TOLERANCE = 1e-12
+
+# --- crowds (studio/crowd/) -----------------------------------------------
+#: Faces per shard (one Dask task; its manifest part is written when all are done).
+CROWD_SHARD_SIZE = 100
+#: Candidates planned per step, and candidates tried per face asked for
+#: before the limits are called too tight.
+CROWD_PLAN_BATCH = 2048
+CROWD_MAX_TRIES_PER_FACE = 50
+#: Squared Mahalanobis distances this close to the limit are recomputed by
+#: direct differences, so no decision depends on how BLAS sums.
+CROWD_DISTANCE_EDGE = 1e-6

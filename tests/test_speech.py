@@ -134,3 +134,23 @@ def test_coarticulation_blends_and_peaks_at_the_centres():
                                        atol=1e-9)
         if g.viseme:
             assert abs(times[np.argmax(w[k])] - g.centre) <= 1.0 / fps + 1e-9
+
+
+@needs_espeak
+def test_coarticulation_in_blocks_equals_all_at_once(monkeypatch):
+    """Blocks of frames with only the segments near them give the whole-text answer."""
+    import studio.speech.coarticulation as co
+    from studio.animation.faps import load_visemes
+    from studio.speech.tts import synthesize
+
+    table, visemes = load_phoneme_table(), load_visemes()
+    s = synthesize("Papa bought a map of the moon. " * 12, "en-us")
+    segs = co.segments(s.phonemes, s.sample_rate, table)
+    times = np.arange(int(np.ceil(s.duration * 30))) / 30
+    monkeypatch.setattr(co, "COARTICULATION_BLOCK_FRAMES", 64)
+    blocked = co.mouth_track(segs, times, table, visemes)
+    monkeypatch.setattr(co, "COARTICULATION_BLOCK_FRAMES", 10**9)
+    monkeypatch.setattr(co, "COARTICULATION_REACH_SCALES", np.inf)
+    whole = co.mouth_track(segs, times, table, visemes)
+    assert len(times) > 4 * 64 and len(segs) > 100
+    np.testing.assert_allclose(blocked, whole, atol=1e-9 * np.abs(whole).max())

@@ -18,12 +18,11 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import lsq_linear
 
+from ..constants import BOUNDED_KKT_TOLERANCE, BOUNDED_MAX_ROUNDS
 from ..errors import StudioError
 
-#: Active-set rounds tried before handing the problem to scipy's BVLS.
-MAX_ROUNDS = 12
-#: Optimality tolerance, relative to the size of the gradient terms.
-KKT_TOLERANCE = 1e-12
+MAX_ROUNDS = BOUNDED_MAX_ROUNDS
+KKT_TOLERANCE = BOUNDED_KKT_TOLERANCE
 
 
 @dataclass(frozen=True)

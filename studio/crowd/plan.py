@@ -19,13 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..constants import CROWD_DISTANCE_EDGE, CROWD_MAX_TRIES_PER_FACE, CROWD_PLAN_BATCH
 from ..errors import StudioError
 from ..population.sampling import check_seed, check_sigma, truncated_normal_batch
 
-#: Candidates scored per step (the measures need their FDP sets).
-BATCH = 2048
-#: Candidates tried per face asked for before giving up (limits too tight).
-MAX_TRIES_PER_FACE = 50
+BATCH = CROWD_PLAN_BATCH
+MAX_TRIES_PER_FACE = CROWD_MAX_TRIES_PER_FACE
 
 
 @dataclass(frozen=True)
@@ -64,7 +63,7 @@ class _Accepted:
     """
 
     BLOCK = 8_192  #: accepted faces per matrix product
-    EDGE = 1e-6  #: squared-distance band decided exactly
+    EDGE = CROWD_DISTANCE_EDGE  #: squared-distance band decided exactly
 
     def __init__(self, capacity: int, dims: int):
         self.z = np.empty((capacity, dims))

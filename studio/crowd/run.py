@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import CROWD_SHARD_SIZE
 from ..errors import StudioError
 from ..io.atomic import write_bytes_atomic
 from .plan import CrowdPlan, plan_crowd
@@ -33,8 +34,7 @@ from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_pat
 log = logging.getLogger(__name__)
 
 CROWD_FORMAT = "face-studio-crowd"
-#: Faces per shard (a worker's task; a shard's part is written when all are done).
-SHARD_SIZE = 100
+SHARD_SIZE = CROWD_SHARD_SIZE
 #: Shards in flight per worker: enough to keep workers busy, little memory.
 IN_FLIGHT_PER_WORKER = 3
 #: Environment of each local worker process: one thread each for BLAS and the

@@ -19,13 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH
+from ..constants import (COARTICULATION_BLOCK_FRAMES, COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH,
+                         COARTICULATION_REACH_SCALES)
 from .phonemes import IGNORED, TRANSPARENT, PhonemeTable
-
-#: Frames per block of :func:`mouth_track` (memory: segments near a block x this).
-BLOCK_FRAMES = 512
-#: A segment's dominance counts out to this many of its time scales.
-REACH_SCALES = 50.0
 
 
 @dataclass(frozen=True)
@@ -101,10 +97,10 @@ def mouth_track(segs: list[Segment], times: np.ndarray, table: PhonemeTable,
     length = np.array([s.end - s.start for s in segs])
     # beyond REACH_SCALES time scales a dominance is below exp(-50) of its peak:
     # left out of a block's mean (its share there is below 1e-21)
-    reach = REACH_SCALES * np.maximum(COARTICULATION_REACH * length, COARTICULATION_MIN_SCALE_S)
+    reach = COARTICULATION_REACH_SCALES * np.maximum(COARTICULATION_REACH * length, COARTICULATION_MIN_SCALE_S)
     out = np.empty((len(times), width))
-    for lo in range(0, len(times), BLOCK_FRAMES):
-        t = times[lo:lo + BLOCK_FRAMES]
+    for lo in range(0, len(times), COARTICULATION_BLOCK_FRAMES):
+        t = times[lo:lo + COARTICULATION_BLOCK_FRAMES]
         near = (centre - reach <= t.max()) & (centre + reach >= t.min())
         if not near.any():  # far from every segment: the nearest one holds the mouth
             near[np.argmin(np.abs(centre - t.mean()))] = True
