@@ -164,7 +164,10 @@ class _Geometry:
         cross = np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
                           e1[0] * e2[1] - e1[1] * e2[0]], axis=1)
         n = self.incidence @ cross
-        return n / np.maximum(np.sqrt(np.einsum("ij,ij->i", n, n)), 1e-12)[:, None]
+        # elementwise, not a reduction: numpy may sum a reduction differently
+        # with the arrays' memory alignment, and a pixel then with the process
+        length = np.sqrt(n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1] + n[:, 2] * n[:, 2])
+        return n / np.maximum(length, 1e-12)[:, None]
 
     def colors(self, skin_color, iris_color, brow_thickness: float = 1.0) -> np.ndarray:
         """(V, 4) linear RGBA vertex colours (painted once per look)."""
