@@ -52,6 +52,14 @@ def full_page(page, path: Path, width: int = 1400) -> Path:
     return path
 
 
+def _press(page, slider: str, presses: int) -> None:
+    """Move a slider right by keyboard (the caller waits for what it changes)."""
+    thumb = page.get_by_role("slider", name=slider)
+    thumb.focus()
+    for _ in range(presses):
+        thumb.press("ArrowRight")
+
+
 def face_page_screenshots(context, url: str, out: Path) -> list[Path]:
     """Full-page screenshots of the Caricature (×2, top 5 proportions) and Expression (joy,
     one ARKit shape) pages, on the Random page's first face."""
@@ -60,26 +68,17 @@ def face_page_screenshots(context, url: str, out: Path) -> list[Path]:
     page.locator('[data-testid="stImage"]', has_text="after: ×1.5,").wait_for(timeout=120_000)
     page.get_by_text("most distinctive proportions (top k)").click()
     page.locator('[data-testid="stImage"]', has_text="after: ×1.5, 5 proportion").wait_for(timeout=60_000)
-    factor = page.get_by_role("slider", name="Factor")
-    factor.focus()
-    for _ in range(10):
-        factor.press("ArrowRight")
+    _press(page, "Factor", 10)
     page.locator('[data-testid="stImage"]', has_text="after: ×2, 5 proportion").wait_for(timeout=60_000)
     paths = [full_page(page, out / "app_caricature.png")]
     page.locator('[data-testid="stSidebarNavLink"]', has_text="Expression").click()
     page.locator('[data-testid="stImage"]', has_text="muscle-driven").wait_for(timeout=120_000)
-    joy = page.get_by_role("slider", name="Joy")
-    joy.focus()
-    for _ in range(14):
-        joy.press("ArrowRight")
+    _press(page, "Joy", 14)
     page.locator('[data-testid="stImage"]', has_text="muscle-driven: joy 0.7").wait_for(timeout=60_000)
     page.get_by_text("ARKit blendshapes", exact=True).click()
     page.locator('[data-testid="stImage"]', has_text="ARKit: neutral").wait_for(timeout=120_000)
     page.get_by_role("tab", name="Mouth").click()
-    smile = page.get_by_role("slider", name="mouthSmileLeft")
-    smile.focus()
-    for _ in range(12):
-        smile.press("ArrowRight")
+    _press(page, "mouthSmileLeft", 12)
     page.locator('[data-testid="stImage"]', has_text="ARKit: mouthSmileLeft 0.6").wait_for(timeout=60_000)
     paths.append(full_page(page, out / "app_expression.png"))
     page.close()

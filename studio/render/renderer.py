@@ -254,12 +254,7 @@ class FaceRenderer:
             raise StudioError(f"vertices must have shape ({self._mesh.n_vertices}, 3)")
         if not np.isfinite(vertices).all():
             raise StudioError("vertices contain NaN or infinite values")
-        if not isinstance(brow_thickness, (int, float)) or not 0 <= brow_thickness <= 5:
-            raise StudioError("brow_thickness must be a number from 0 to 5")
-        if colors is not None:
-            colors = np.asarray(colors, dtype=np.float64)
-            if colors.shape != (self._mesh.n_vertices, 3) or not np.isfinite(colors).all():
-                raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
+        colors = self._check_look(brow_thickness, colors)
         job = self._worker().submit(self._render_here, vertices, view, int(size), skin_color, iris_color, only,
                                     cut_above_y, bool(antialias), float(brow_thickness), colors)
         return job.result()
@@ -307,15 +302,11 @@ class FaceRenderer:
 
         view = self._view(view)
         self._check_size(size)
-        if not isinstance(brow_thickness, (int, float)) or not 0 <= brow_thickness <= 5:
-            raise StudioError("brow_thickness must be a number from 0 to 5")
+        colors = self._check_look(brow_thickness, colors)
         g = self._geometry
         if colors is None:
             rgba = g.colors(skin_color, iris_color, brow_thickness)
         else:
-            colors = np.asarray(colors, dtype=np.float64)
-            if colors.shape != (self._mesh.n_vertices, 3) or not np.isfinite(colors).all():
-                raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
             rgba = np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32)
         # the primitives of the still renderer, end to end: a vertex shared by
         # two materials appears once for each
@@ -344,6 +335,17 @@ class FaceRenderer:
                 raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
             view = VIEWS[view]
         return view
+
+    def _check_look(self, brow_thickness, colors) -> np.ndarray | None:
+        """Check the brow thickness and optional (V, 3) colours; the colours as float."""
+        if not isinstance(brow_thickness, (int, float)) or not 0 <= brow_thickness <= 5:
+            raise StudioError("brow_thickness must be a number from 0 to 5")
+        if colors is None:
+            return None
+        colors = np.asarray(colors, dtype=np.float64)
+        if colors.shape != (self._mesh.n_vertices, 3) or not np.isfinite(colors).all():
+            raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
+        return colors
 
     @staticmethod
     def _check_size(size) -> None:
