@@ -45,6 +45,14 @@ def _setting(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
+FORCE_HELP = ("write into a non-empty folder that is not this command's earlier output, or replace an "
+              "existing file (files of the same names are replaced; nothing else is touched)")
+
+
+def _force(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="face-studio", description="Procedural, animatable 3D human faces.")
     parser.add_argument("--version", action="version", version=f"face-studio {__version__}")
@@ -56,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_positive_int, default=0, help="seed; face i depends on (seed, i) only")
     p.add_argument("--sigma", type=_number, default=3.0, help="truncation per PCA component, in SD (default 3)")
     p.add_argument("--out", required=True, help="output folder")
+    _force(p)
     p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
@@ -63,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("crowd", help="thousands to millions of distinct random faces on Dask, resumable")
     p.add_argument("--count", type=_positive_int, required=True, help="number of faces")
     p.add_argument("--out", required=True, help="crowd folder (run again with the same arguments to resume)")
+    _force(p)
     p.add_argument("--seed", type=_positive_int, default=0, help="seed (default 0)")
     p.add_argument("--sigma", type=_number, default=3.0, help="truncation per PCA component, in SD (default 3)")
     p.add_argument("--min-distance", type=_number, default=0.0,
@@ -83,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "eye_color=green, eyebrow_thickness=1.5); repeat for more")
     p.add_argument("--list", action="store_true", help="list the sliders, shapes and looks, then stop")
     p.add_argument("--out", help="output folder")
+    _force(p)
     p.add_argument("--name", default="identikit", help="file name stem (default identikit)")
     p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
@@ -91,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("photo", help="a face from one photo (landmarks detected or given)")
     p.add_argument("image", help="the photo (JPEG, PNG, ...)")
     p.add_argument("--out", required=True, help="output folder")
+    _force(p)
     p.add_argument("--landmarks", help="68-point landmarks (.pts or .json) instead of detecting them")
     p.add_argument("--face", type=_positive_int, default=None,
                    help="which detected face, 0 = the largest and most frontal (default)")
@@ -119,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exaggerate these proportions (comma-separated names; --list shows them)")
     p.add_argument("--list", action="store_true", help="list the face's proportions (z-scores) and stop")
     p.add_argument("--out", help="output folder")
+    _force(p)
     p.add_argument("--name", default=None, help="file name stem (default: the face's, + _caricature)")
     p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
                    help="comma-separated: fdp,obj,glb,ply,png (default all)")
@@ -129,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("weights", nargs="+", metavar="NAME=WEIGHT",
                    help="joy, sadness, anger, fear, disgust or surprise = 0..1 (1: full intensity), e.g. joy=0.6")
     p.add_argument("--out", required=True, help="output folder")
+    _force(p)
     p.add_argument("--method", default="displacement", choices=("displacement", "muscles"),
                    help="the mesh written: ICT scans transferred as displacements (default) or the muscle rig")
     p.add_argument("--formats", type=_formats, default=("png", "glb"),
@@ -138,10 +152,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("blendshapes", help="export a face with its 52 ARKit blendshapes and 14 visemes (GLB)")
     p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
     p.add_argument("--out", required=True, help="output .glb (glTF 2.0, morph targets named as ARKit / viseme_NN)")
+    _force(p)
 
     p = sub.add_parser("calibrate", help="calibrate the generic face to an FDP file")
     p.add_argument("fdp_file", help="an FDP file (.fdp.json)")
     p.add_argument("--out", required=True, help="output folder")
+    _force(p)
     p.add_argument("--formats", type=_formats, default="obj,glb,ply,png", help="comma-separated output formats")
     p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels")
 
@@ -150,9 +166,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_positive_int, default=None, help="seed (default: the studio's)")
     p.add_argument("--sigma", type=_number, default=3.0, help="per-mode truncation in SD (default 3)")
     p.add_argument("--out", required=True, help="output folder")
+    _force(p)
 
     p = sub.add_parser("gallery", help="regenerate the gallery pictures")
     p.add_argument("--out", default=None, help="output folder (default: the checkout's gallery/)")
+    _force(p)
 
     for command, helptext, what, what_help, level, level_type, default, level_help in (
             ("expression", "render a face with one of the six basic expressions", "name",
@@ -166,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(what, help=what_help)
         p.add_argument(level, type=level_type, default=default, help=level_help)
         p.add_argument("--out", required=True, help="output PNG, or .obj/.glb/.ply for the mesh")
+        _force(p)
         p.add_argument("--view", default="front", help="front, three_quarter or profile (PNG only)")
         p.add_argument("--size", type=_positive_int, default=512, help="image size in pixels")
 
@@ -175,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--fap", help="an MPEG-4 .fap file")
     src.add_argument("--trajectory", help="a feature-point trajectory file (.json, see the README)")
     p.add_argument("--out", required=True, help="clip.mp4, clip.gif, clip.glb (animated glTF), or a folder for PNG frames")
+    _force(p)
     p.add_argument("--view", default="front", help="front, three_quarter or profile")
     p.add_argument("--size", type=_positive_int, default=512, help="frame size in pixels (default 512)")
     p.add_argument("--antialias", action="store_true",
@@ -186,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--text-file", help="read the text from a UTF-8 file ('-': standard input)")
     p.add_argument("--out", action="append", required=True,
                    help="clip.mp4 (H.264 + AAC), clip.gif, speech.wav, track.fap or clip.glb; repeat for several")
+    _force(p)
     p.add_argument("--voice", default="en-us", help="espeak-ng voice: a language code (en-us, de, fr, ...)")
     p.add_argument("--rate", type=_number, default=175, help="words per minute (default 175)")
     p.add_argument("--expression", default=None, help="held while speaking, name:intensity 0..63 (e.g. joy:30)")
@@ -241,12 +262,14 @@ def run(args: argparse.Namespace) -> int:
         app_command(args.port, args.host)  # validate before starting anything
         print(f"face-studio app: http://{args.host}:{args.port}/ (Ctrl+C stops it)")
         return run_app(args.port, args.host, args.browser)
+    from .face import check_formats
+    from .io.output import OutputFile, OutputFolder, check_name
     from .studio import Studio
 
     studio = Studio()
     if args.command == "random":
         result = studio.write_random(args.out, args.count, args.seed, args.sigma, args.formats, args.size,
-                                     progress=_progress_bar(args.count, "random faces"))
+                                     progress=_progress_bar(args.count, "random faces"), force=args.force)
         print(f"wrote {len(result.faces)} face(s) to {result.out}"
               + (f"; contact sheet {result.contact_sheet}" if result.contact_sheet else ""))
     elif args.command == "crowd":
@@ -256,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
         ranges = dict(parse_range(r) for r in args.ranges)
         result = run_crowd(studio, args.out, args.count, args.seed, args.sigma, args.min_distance, ranges,
                            args.formats, args.scheduler, args.workers, args.shard_size,
-                           progress=lambda total: _progress_bar_units(total, "faces", "face"))
+                           progress=lambda total: _progress_bar_units(total, "faces", "face"), force=args.force)
         print(f"crowd of {result.count} faces in {result.out}: {result.made_shards} shard(s) made, "
               f"{result.skipped_shards} already done; closest pair {result.closest_pair:.2f} SD; "
               f"manifest {result.manifest}")
@@ -269,8 +292,11 @@ def run(args: argparse.Namespace) -> int:
         settings = dict(args.settings)
         if len(settings) != len(args.settings):
             raise StudioError("a setting is given twice")
-        face = studio.identikit_from_settings(settings, name=args.name)
-        files = face.save(Path(args.out), args.formats, args.size)
+        name = check_name(args.name, "--name")
+        formats = check_formats(args.formats)
+        target = OutputFolder(args.out, "identikit", args.force)  # before the identikit space is built
+        face = studio.identikit_from_settings(settings, name=name)
+        files = face.save(target.path, formats, args.size, force=args.force, command="identikit")
         for miss in face.generator["unmet"]:
             _warn(f"not met: {miss['request']}: wanted {miss['wanted']}, got {miss['got']}")
         asked = sum(len(v) for v in face.generator["requests"].values())
@@ -279,7 +305,8 @@ def run(args: argparse.Namespace) -> int:
               f"{face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
     elif args.command == "photo":
         face, files = studio.write_photo(args.out, args.image, args.landmarks, args.face, args.detector,
-                                         args.formats, args.size, args.profile, args.profile_landmarks)
+                                         args.formats, args.size, args.profile, args.profile_landmarks,
+                                         force=args.force)
         g = face.generator
         side = g.get("profile")
         also = "" if side is None else (f"; profile from {side['landmarks']} landmarks at yaw "
@@ -290,6 +317,12 @@ def run(args: argparse.Namespace) -> int:
     elif args.command == "caricature":
         import numpy as np
 
+        if not args.list:
+            if not args.out or args.factor is None:
+                raise StudioError("--factor and --out are required (or --list)")
+            name = None if args.name is None else check_name(args.name, "--name")
+            formats = check_formats(args.formats)
+            OutputFolder(args.out, "caricature", args.force)  # before any work
         face = studio.load_face(args.face)
         stats = studio.proportion_stats
         if args.list:
@@ -297,14 +330,10 @@ def run(args: argparse.Namespace) -> int:
             for k in np.argsort(-np.abs(z), kind="stable"):
                 print(f"{stats.proportions.names[k]:32s} {z[k]:+6.2f} SD   {stats.proportions.labels[k]}")
             return 0
-        if not args.out or args.factor is None:
-            raise StudioError("--factor and --out are required (or --list)")
         made, c = studio.caricature(face, args.factor, args.top, args.proportions)
-        if args.name:
-            from .face import check_name
-
-            made.name = check_name(args.name)
-        files = made.save(Path(args.out), args.formats, args.size)
+        if name:
+            made.name = name
+        files = made.save(Path(args.out), formats, args.size, force=args.force, command="caricature")
         folds = made.calibration.folds_left
         print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
               f"{c.distinctiveness:.2f} SD, Mahalanobis {face.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
@@ -314,17 +343,20 @@ def run(args: argparse.Namespace) -> int:
         from .animation.jobs import write_expression_mix
 
         files, weights = write_expression_mix(studio, args.face, args.weights, args.out, args.method, args.formats,
-                                              args.size)
+                                              args.size, force=args.force)
         mix = ", ".join(f"{k} {w:g}" for k, w in weights.items())
         print(f"{args.method} mix ({mix}) of {args.face}: wrote {len(files)} files to {args.out}")
     elif args.command == "blendshapes":
+        OutputFile(args.out, args.force, (".glb",), "blendshapes output")  # before the face is built
         face = studio.load_face(args.face)
-        path, names = face.write_blendshapes(args.out)
+        path, names = face.write_blendshapes(args.out, force=args.force)
         print(f"wrote {path}: {len(names)} morph targets ({sum(not n.startswith('viseme_') for n in names)} ARKit, "
               f"{sum(n.startswith('viseme_') for n in names)} visemes){', textured' if face.texture is not None else ''}")
     elif args.command == "calibrate":
+        formats = check_formats(("fdp",) + tuple(f for f in args.formats if f != "fdp"))
+        OutputFolder(args.out, "calibrate", args.force)  # before any work
         face = studio.load_face(args.fdp_file)
-        files = face.save(Path(args.out), ("fdp",) + tuple(f for f in args.formats if f != "fdp"), args.size)
+        files = face.save(Path(args.out), formats, args.size, force=args.force, command="calibrate")
         cal = face.calibration
         print(f"calibrated {args.fdp_file}: max feature-point error {cal.max_error_mm:.4f} mm, "
               f"Mahalanobis distance {face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
@@ -332,30 +364,34 @@ def run(args: argparse.Namespace) -> int:
         from .constants import DATABASE_SEED
 
         seed = DATABASE_SEED if args.seed is None else args.seed
-        files = studio.write_database(args.out, args.count, seed, args.sigma)
+        files = studio.write_database(args.out, args.count, seed, args.sigma, force=args.force)
         print(f"wrote the database of {args.count} faces: " + ", ".join(p.name for p in files))
     elif args.command == "gallery":
         from .paths import data_root
 
+        # the checkout's gallery/ also holds the app's screenshots: its pictures
+        # are replaced by name there (they are the project's, in git)
         out = Path(args.out) if args.out else data_root() / "gallery"
-        files = studio.write_gallery(out)
+        files = studio.write_gallery(out, force=args.force or not args.out)
         print("wrote " + ", ".join(str(p) for p in files))
     elif args.command == "expression":
         from .animation.jobs import write_expression
 
-        path = write_expression(studio, args.face, args.name, args.intensity, args.out, args.view, args.size)
+        path = write_expression(studio, args.face, args.name, args.intensity, args.out, args.view, args.size,
+                                force=args.force)
         print(f"wrote {path}")
     elif args.command == "viseme":
         from .animation.jobs import write_viseme
 
-        path = write_viseme(studio, args.face, args.viseme, args.amount, args.out, args.view, args.size)
+        path = write_viseme(studio, args.face, args.viseme, args.amount, args.out, args.view, args.size,
+                            force=args.force)
         print(f"wrote {path}")
     elif args.command == "animate":
         from .animation.jobs import write_animation
 
         path, frames = write_animation(studio, args.face, args.fap, args.out, args.view, args.size,
                                        progress=_progress_bar_frames, warn=_warn, trajectory_path=args.trajectory,
-                                       antialias=args.antialias)
+                                       antialias=args.antialias, force=args.force)
         print(f"wrote {path} ({frames} frames)")
     elif args.command == "speak":
         if args.list_voices:
@@ -370,12 +406,14 @@ def run(args: argparse.Namespace) -> int:
             raise StudioError("give the text or --text-file, not both")
         text = args.text
         if args.text_file is not None:
-            try:
-                text = sys.stdin.buffer.read() if args.text_file == "-" else Path(args.text_file).read_bytes()
-            except OSError as exc:
-                raise StudioError(f"cannot read {args.text_file}: {exc.strerror or exc}") from None
+            from .constants import SPEECH_MAX_CHARS
+            from .io.datafile import read_bytes, read_stream
+
+            limit = 4 * SPEECH_MAX_CHARS  # UTF-8: at most 4 bytes a character
+            text = (read_stream(sys.stdin.buffer, "standard input", "text", limit) if args.text_file == "-"
+                    else read_bytes(args.text_file, "text file", limit))
         clip = write_speech(studio, args.face, text, args.out, args.voice, args.rate, args.expression, args.fps,
-                            args.size, args.view, args.seed, progress=_progress_bar_frames)
+                            args.size, args.view, args.seed, progress=_progress_bar_frames, force=args.force)
         print(f"{clip.duration:.2f} s of speech, {clip.phonemes} phonemes, {clip.frames} frames; wrote "
               + ", ".join(str(p) for p in clip.files))
     elif args.command == "fit-muscles":

@@ -18,9 +18,10 @@ from PIL import Image
 from .calibration.calibrate import CalibrationResult
 from .errors import StudioError
 from .generic.fapu import FAPU, compute_fapu
-from .io.atomic import atomic_dir, atomic_path
+from .io.atomic import atomic_path
 from .io.fdp_file import write_fdp_file
 from .io.mesh_export import write_glb, write_obj, write_ply
+from .io.output import OutputFile, OutputFolder, check_name
 from .render.materials import Appearance
 
 if TYPE_CHECKING:
@@ -39,12 +40,7 @@ def check_formats(formats, allowed: tuple[str, ...] = FORMATS) -> tuple[str, ...
     return formats
 
 
-def check_name(name: str) -> str:
-    """A file name stem from the user (letters, digits, - and _ only)."""
-    name = name.strip()
-    if not name or len(name) > 64 or not all(c.isalnum() or c in "-_" for c in name):
-        raise StudioError("file name: use 1 to 64 letters, digits, '-' or '_'")
-    return name
+__all__ = ["FORMATS", "Face", "check_formats", "check_name"]
 
 
 @dataclass(eq=False)
@@ -144,9 +140,10 @@ class Face:
         fields.setflags(write=False)  # shared by every caller
         return tuple(names), fields
 
-    def write_blendshapes(self, path: str | Path) -> tuple[Path, list[str]]:
+    def write_blendshapes(self, path: str | Path, force: bool = False) -> tuple[Path, list[str]]:
         """Write the face with its blendshapes as glTF 2.0 morph targets (GLB,
-        metres; the photo texture too where there is one), atomically.
+        metres; the photo texture too where there is one), atomically; an
+        existing file is replaced only with ``force``.
 
         Returns
         -------
@@ -156,17 +153,14 @@ class Face:
         """
         from .animation.faps import viseme_phonemes
         from .animation.gltf import blendshape_glb_bytes
-        from .io.atomic import prepare_output_dir, write_bytes_atomic
-
-        path = Path(path)
-        if path.suffix.lower() != ".glb":
-            raise StudioError(f"blendshapes output {path.name}: use a .glb file")
-        prepare_output_dir(path.parent)
+        target = OutputFile(path, force, suffixes=(".glb",), what="blendshapes output")
         names, fields = self.blendshapes()
         visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
         data = blendshape_glb_bytes(self.vertices, self.studio.mesh, names, fields, self.appearance, self.texture,
                                     extras={"visemePhonemes": visemes, "face": self.name})
-        return write_bytes_atomic(path, data), names
+        with target.writing() as tmp:
+            tmp.write_bytes(data)
+        return target.path, names
 
     @cached_property
     def fapu(self) -> FAPU:
@@ -241,12 +235,12 @@ class Face:
         for key in ("calibration", "_renders", "animator", "_textured_colors", "expression_transfer", "_blendshapes"):
             self.__dict__.pop(key, None)
 
-    def save(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[Path]:
-        """Write the face's files into ``folder`` as a whole (staged, then renamed).
+    def save(self, folder: str | Path, formats=FORMATS, size: int = 512, force: bool = False,
+             command: str = "face") -> list[Path]:
+        """Write the face's files (:meth:`write_files`) into ``folder`` as a whole.
 
-        Files: ``<name>.fdp.json``, ``<name>.obj`` + ``.mtl`` (+ ``<name>_skin.png``
-        with a texture), ``<name>.glb``, ``<name>.ply`` and ``<name>.png`` (front
-        and three-quarter views).
+        The folder must be new, empty or an earlier output of the same
+        ``command``, unless ``force``: see :mod:`studio.io.output`.
 
         Returns
         -------
@@ -254,25 +248,42 @@ class Face:
             The files, in their final folder.
         """
         formats = check_formats(formats)
-        folder = Path(folder)
+        target = OutputFolder(folder, command, force)
+        with target.writing() as stage:
+            written = self.write_files(stage, formats, size)
+        return [target.path / w for w in written]
+
+    def write_files(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[str]:
+        """Write the face's files into an existing folder (no checks of what is there).
+
+        Files: ``<name>.fdp.json``, ``<name>.obj`` + ``.mtl`` (+ ``<name>_skin.png``
+        with a texture), ``<name>.glb``, ``<name>.ply`` and ``<name>.png`` (front
+        and three-quarter views).
+
+        Returns
+        -------
+        list of str
+            The file names written.
+        """
+        formats = check_formats(formats)
+        stage = Path(folder)
         written: list[str] = []
-        with atomic_dir(folder) as stage:
-            if "fdp" in formats:
-                generator = dict(self.generator)
-                write_fdp_file(stage / f"{self.name}.fdp.json", self.fdps, generator, self.measures, self.appearance)
-                written.append(f"{self.name}.fdp.json")
-            if "obj" in formats:
-                write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh, self.appearance, self.texture)
-                written += [f"{self.name}.obj", f"{self.name}.mtl"] + (
-                    [f"{self.name}_skin.png"] if self.texture is not None else [])
-            if "glb" in formats:
-                write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh, self.appearance, self.texture)
-                written.append(f"{self.name}.glb")
-            if "ply" in formats:
-                write_ply(stage / f"{self.name}.ply", self.vertices, self.studio.mesh, self.appearance)
-                written.append(f"{self.name}.ply")
-            if "png" in formats:
-                with atomic_path(stage / f"{self.name}.png") as tmp:
-                    self.panel(size).save(tmp, format="PNG")
-                written.append(f"{self.name}.png")
-        return [folder / w for w in written]
+        if "fdp" in formats:
+            write_fdp_file(stage / f"{self.name}.fdp.json", self.fdps, dict(self.generator), self.measures,
+                           self.appearance)
+            written.append(f"{self.name}.fdp.json")
+        if "obj" in formats:
+            write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh, self.appearance, self.texture)
+            written += [f"{self.name}.obj", f"{self.name}.mtl"] + (
+                [f"{self.name}_skin.png"] if self.texture is not None else [])
+        if "glb" in formats:
+            write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh, self.appearance, self.texture)
+            written.append(f"{self.name}.glb")
+        if "ply" in formats:
+            write_ply(stage / f"{self.name}.ply", self.vertices, self.studio.mesh, self.appearance)
+            written.append(f"{self.name}.ply")
+        if "png" in formats:
+            with atomic_path(stage / f"{self.name}.png") as tmp:
+                self.panel(size).save(tmp, format="PNG")
+            written.append(f"{self.name}.png")
+        return written

@@ -4,6 +4,7 @@ makes faces with them."""
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 from dataclasses import dataclass, field
@@ -21,7 +22,8 @@ from .face import FORMATS, Face, check_formats
 from .generators.random import random_fdp_sets
 from .generic.feature_points import FeaturePointSet, load_feature_points
 from .generic.mesh import GenericMesh, load_generic_mesh
-from .io.atomic import atomic_path, prepare_output_dir, write_bytes_atomic
+from .io.atomic import atomic_path, write_bytes_atomic
+from .io.output import OutputFolder, clean_stem
 from .io.fdp_file import read_fdp_file
 from .population.database import FaceDatabase, build_database, check_count, default_database
 from .population.measures import MeasureSet, load_measures
@@ -146,9 +148,9 @@ class Studio:
         """A face from an FDP file; a photo face's skin texture is read from the
         ``<stem>_skin.png`` saved beside it, when it is there."""
         doc = read_fdp_file(path)
-        stem = Path(path).name.split(".")[0] or "face"
+        stem = clean_stem(Path(path).name, "face")
         face = self.face_from_fdps(doc.points, doc.generator, name=stem, appearance=doc.appearance)
-        skin = Path(path).with_name(f"{stem}_skin.png")
+        skin = Path(path).with_name(f"{Path(path).name.split('.')[0]}_skin.png")
         if "texture_from_photo" in doc.generator and skin.is_file():
             face.texture = read_skin_texture(skin)
         return face
@@ -341,8 +343,7 @@ class Studio:
             raise StudioError("profile landmarks given without a profile photo")
         result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, source_text, face, backend,
                            self.photo_encoder, side, profile_landmarks, side_text or "file")
-        stem = name or Path(photo.name).name.split(".")[0] or "photo"
-        stem = "".join(c for c in stem if c.isalnum() or c in "-_") or "photo"
+        stem = clean_stem(name or Path(photo.name).name, "photo")
         generator = {"name": "photo", "photo": photo.name, "landmarks": result.landmark_source,
                      "nme": round(result.nme(), 5), "yaw_pitch_roll_deg": [round(v, 2) for v in
                                                                             result.fit.yaw_pitch_roll_deg]}
@@ -401,54 +402,62 @@ class Studio:
 
     def write_photo(self, out: str | Path, source, landmarks=None, face: int | None = None,
                     backend: str = "mediapipe", formats=FORMATS, size: int = 512, profile=None,
-                    profile_landmarks=None) -> tuple[Face, list[Path]]:
+                    profile_landmarks=None, force: bool = False) -> tuple[Face, list[Path]]:
         """:meth:`photo`, then write the face's files, ``fit.json`` and
         ``landmarks.png`` (the photo with the given and fitted landmarks; with
         a profile photo also ``profile_landmarks.png``) into ``out`` as a
-        whole."""
-        from .io.atomic import atomic_dir
+        whole (a new, empty or earlier ``photo`` folder, or ``force``: see
+        :mod:`studio.io.output`)."""
         from .photo.pipeline import fit_document, overlay
 
         formats = check_formats(formats)
+        target = OutputFolder(out, "photo", force)
         made, result = self.photo(source, landmarks, face, backend, profile=profile,
                                   profile_landmarks=profile_landmarks)
-        out = Path(out)
-        if out.exists() and not out.is_dir():
-            raise StudioError(f"output folder {out} is a file")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_dir(out) as stage:
-            files = made.save(stage, formats, size)
+        with target.writing() as stage:
+            names = made.write_files(stage, formats, size)
             doc = fit_document(result, self.mesh.expression_names)
             write_bytes_atomic(stage / "fit.json", (json.dumps(doc, indent=1) + "\n").encode())
             pictures = ["landmarks.png"] + (["profile_landmarks.png"] if result.profile is not None else [])
             for picture in pictures:
                 with atomic_path(stage / picture) as tmp:
                     overlay(result, profile=picture.startswith("profile")).save(tmp, format="PNG")
-        names = [p.name for p in files] + ["fit.json"] + pictures
-        return made, [out / n for n in names]
+        return made, [target.path / n for n in names + ["fit.json"] + pictures]
 
     # --- jobs ---------------------------------------------------------------
     def write_random(self, out: str | Path, count: int, seed: int = 0, sigma: float = 3.0,
                      formats=FORMATS, size: int = 512,
-                     progress: Callable[[int, int], None] | None = None) -> RandomRun:
+                     progress: Callable[[int, int], None] | None = None, force: bool = False) -> RandomRun:
         """Make random faces and write each into ``out/face_NNNN/``.
 
         For more than one face a contact sheet (``contact_sheet.png``) is
         written too, and always a ``manifest.json``. Arguments are checked
-        before anything is written; each face folder appears whole or not at
-        all.
+        before anything is written; the run's files appear together when it
+        is done, or not at all (``out``: a new, empty or earlier ``random``
+        folder, or ``force``: see :mod:`studio.io.output`).
         """
         count = check_count(count, maximum=MAX_RANDOM_COUNT)
         seed, sigma = check_seed(seed), check_sigma(sigma)
         formats = check_formats(formats)
         if not isinstance(size, int) or not 64 <= size <= 4096:
             raise StudioError("size must be a whole number of pixels from 64 to 4096")
-        out_dir = prepare_output_dir(out)
+        target = OutputFolder(out, "random", force)
         faces = self.random_faces(count, seed, sigma)
+        with target.writing() as stage:
+            run = self._write_random_into(stage, faces, seed, sigma, count, formats, size, progress)
+        out_dir = target.path
+        moved = [out_dir / p.relative_to(stage) for p in run.files]
+        return RandomRun(out=out_dir, faces=faces, folders=[out_dir / p.name for p in run.folders],
+                         contact_sheet=None if run.contact_sheet is None else out_dir / run.contact_sheet.name,
+                         manifest=out_dir / run.manifest.name, files=moved)
+
+    def _write_random_into(self, out_dir: Path, faces: list[Face], seed: int, sigma: float, count: int,
+                           formats, size: int, progress) -> RandomRun:
         folders, files, thumbs = [], [], []
         for k, face in enumerate(faces):
             folder = out_dir / face.name
-            files += face.save(folder, formats, size)
+            folder.mkdir()
+            files += [folder / n for n in face.write_files(folder, formats, size)]
             folders.append(folder)
             if count > 1:
                 thumbs.append(face.render("three_quarter", size).resize((256, 256), Image.LANCZOS))
@@ -478,16 +487,20 @@ class Studio:
         return RandomRun(out=out_dir, faces=faces, folders=folders, contact_sheet=sheet, manifest=path,
                          files=files + [path])
 
-    def write_database(self, out: str | Path, count: int, seed: int, sigma: float) -> list[Path]:
-        """Build a facial database and write its table, statistics, plot and PCA model."""
+    def write_database(self, out: str | Path, count: int, seed: int, sigma: float,
+                       force: bool = False) -> list[Path]:
+        """Build a facial database and write its table, statistics, plot and PCA model
+        into ``out`` as a whole (a new, empty or earlier ``database`` folder, or ``force``)."""
         count = check_count(count)
-        prepare_output_dir(out)
+        seed, sigma = check_seed(seed), check_sigma(sigma)
+        target = OutputFolder(out, "database", force)
         db = build_database(count, seed, sigma)
-        files = db.write(out)
-        model = fit_fdp_model(db.fdps, db.fdp_ids, meta={"database_faces": len(db), "database_seed": db.seed,
-                                                         "database_sigma": db.sigma})
-        files.append(model.save(Path(out) / "fdp_model.npz"))
-        return files
+        with target.writing() as stage:
+            files = db.write(stage)
+            model = fit_fdp_model(db.fdps, db.fdp_ids, meta={"database_faces": len(db), "database_seed": db.seed,
+                                                             "database_sigma": db.sigma})
+            files.append(model.save(stage / "fdp_model.npz"))
+        return [target.path / p.name for p in files]
 
     @staticmethod
     def _portrait(face: Face, vertices: np.ndarray, size: int) -> Image.Image:
@@ -626,22 +639,28 @@ class Studio:
         (its frames at the phonemes' centres)."""
         from .speech.clip import write_speech
 
-        out_dir = prepare_output_dir(out)
-        clip = write_speech(self, face, text, [out_dir / "speech.mp4"], size=size, expression="joy:20")
+        out_dir = Path(out)
+        clip = write_speech(self, face, text, [out_dir / "speech.mp4"], size=size, expression="joy:20", force=True)
         sheet = out_dir / "speech_frames.png"
         with atomic_path(sheet) as tmp:
             self.speech_sheet(face, text).save(tmp, format="PNG")
         return [*clip.files, sheet]
 
-    def write_gallery(self, out: str | Path, seed: int = 2026, count: int = 16) -> list[Path]:
+    def write_gallery(self, out: str | Path, seed: int = 2026, count: int = 16, force: bool = False) -> list[Path]:
         """Regenerate the gallery: a contact sheet of random faces, the feature-point
         annotation picture, the measure distributions plot, the expression,
         viseme, identikit, caricature and expression-transfer sheets, the demo clip
-        and the speech clip with its frames."""
+        and the speech clip with its frames, into ``out`` as a whole (a new,
+        empty or earlier ``gallery`` folder, or ``force``)."""
+        target = OutputFolder(out, "gallery", force)
+        with target.writing() as stage:
+            files = self._write_gallery_into(stage, seed, count)
+        return [target.path / p.name for p in files]
+
+    def _write_gallery_into(self, out_dir: Path, seed: int, count: int) -> list[Path]:
         from .render.pictures import contact_sheet, feature_point_sheet
         from .render.plots import measure_distributions
 
-        out_dir = prepare_output_dir(out)
         files = []
         faces = self.random_faces(count, seed, 3.0)
         thumbs = [f.render("three_quarter", 512).resize((320, 320), Image.LANCZOS) for f in faces]
@@ -669,7 +688,7 @@ class Studio:
         from .io.fap_file import write_fap
         from .io.video import write_gif
 
-        out_dir = prepare_output_dir(out)
+        out_dir = Path(out)
         track = demo_track()
         animator = face.animator
         frames = (self.renderer.render(v, "front", 2 * size).color for v in animator.frames(track))
@@ -680,8 +699,12 @@ class Studio:
 
 def read_skin_texture(path: str | Path) -> np.ndarray:
     """(S, S, 3) uint8 skin texture from a PNG (square, 64 to 8192 pixels)."""
+    from .io.datafile import read_bytes
+    from .photo.image import MAX_BYTES
+
+    data = read_bytes(path, "skin texture", MAX_BYTES)
     try:
-        with Image.open(path) as img:
+        with Image.open(io.BytesIO(data)) as img:
             if img.width != img.height or not 64 <= img.width <= 8192:
                 raise StudioError(f"{Path(path).name}: a skin texture must be square, 64 to 8192 pixels; "
                                   f"got {img.width}x{img.height}")

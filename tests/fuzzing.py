@@ -32,8 +32,9 @@ from hypothesis import strategies as st
 from studio.errors import StudioError
 from studio.paths import generic_face_dir, rules_dir
 
-EXTREMES = ["nan", "NaN", "inf", "-inf", "1e308", "-1e308", "1e-320", "-1", "0", "-0", "99999999999999999999999",
-            "1.5", "true", "null", '""', "[]", "{}"]
+EXTREMES = ["nan", "NaN", "inf", "-inf", "1e308", "-1e308", "1e-320", "1e-300", "-1", "0", "-0",
+            "99999999999999999999999", "1" * 4001, "1" * 5001, "1e400", "1.5", "true", "null", '""', "[]", "{}",
+            '"\\ud800"']
 
 
 @dataclass(frozen=True)
@@ -109,7 +110,7 @@ _json_values = st.recursive(
 def _json_edit(data: bytes, draw) -> bytes:
     try:
         doc = json.loads(data)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         return data
     paths = []
 
@@ -137,10 +138,30 @@ def _json_edit(data: bytes, draw) -> bytes:
     return json.dumps(doc, allow_nan=True).encode()
 
 
+_KEY = re.compile(rb'"[^"\\]{1,40}"\s*:\s*[^,{}\[\]]{1,40}')
+
+
+def _structure_edit(data: bytes, draw) -> bytes:
+    """What a hostile JSON file holds: a key twice in one object, nesting far
+    deeper than any parser's stack, a lone surrogate escape."""
+    kind = draw(st.sampled_from(["duplicate_key", "deep", "surrogate"]))
+    if kind == "duplicate_key":
+        pairs = [m.span() for m in _KEY.finditer(data)]
+        if not pairs:
+            return data
+        a, b = draw(st.sampled_from(pairs))
+        return data[:b] + b", " + data[a:b] + data[b:]
+    i = draw(st.integers(0, len(data)))
+    if kind == "deep":
+        depth = draw(st.sampled_from([100, 5000, 100_000]))
+        return data[:i] + b"[" * depth + b"]" * depth + data[i:]
+    return data[:i] + draw(st.sampled_from([b'"\\ud800"', b'"\\udfff x"', b'"a\\ud83d"'])) + data[i:]
+
+
 @st.composite
 def mutated(draw, target: Target) -> bytes:
     data = draw(st.sampled_from(target.seeds))
-    edits = [_byte_edit] + ([_number_edit, _line_edit, _json_edit] if target.text else [])
+    edits = [_byte_edit] + ([_number_edit, _line_edit, _json_edit, _structure_edit] if target.text else [])
     for _ in range(draw(st.integers(1, 4))):
         data = draw(st.sampled_from(edits))(data, draw)
     return data
@@ -153,6 +174,72 @@ def _seed_fdp() -> bytes:
 
     face = Studio().random_faces(1, seed=3)[0]
     return fdp_bytes(face.fdps, face.generator, face.measures, face.appearance)
+
+
+def _seed_fdp_provenance() -> tuple[bytes, ...]:
+    """FDP files of each generator whose provenance the studio reads back."""
+    from studio.io.fdp_file import fdp_bytes
+    from studio.studio import Studio
+
+    studio = Studio()
+    face = studio.random_faces(1, seed=4)[0]
+    made, _ = studio.caricature(face, 1.5)
+    twice, _ = studio.caricature(made, 1.2)
+    photo = {"name": "photo", "photo": "me.jpg", "landmarks": "file me.pts", "nme": 0.03,
+             "yaw_pitch_roll_deg": [10.0, -3.0, 1.0], "texture_from_photo": 0.6,
+             "profile": {"photo": "side.jpg", "landmarks": "detected", "yaw_pitch_roll_deg": [70.0, 0.0, 0.0]}}
+    identikit = {"name": "identikit", "requests": {"values": {"nose_length": 50.0}, "categories": {"face_shape": "oval"}},
+                 "source": "solved", "unmet": [{"request": "nose_length", "wanted": 50.0, "got": 48.0,
+                                                "off_by": 2.0, "unit": "mm"}]}
+    return tuple(fdp_bytes(f.fdps, g, None, f.appearance)
+                 for f, g in ((twice, twice.generator), (face, photo), (face, identikit)))
+
+
+def _seed_speech_text() -> tuple[bytes, ...]:
+    return ("Papa bought a map of the moon.".encode(), "Café, naïve, 龍.".encode(), b"caf\xe9")
+
+
+def _speech_text(path: Path):
+    from studio.speech.tts import check_text
+
+    return check_text(path.read_bytes())
+
+
+def _seed_output_marker() -> tuple[bytes, ...]:
+    from studio.io.output import _marker_bytes
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "a.ply").write_bytes(b"ply")
+        (Path(tmp) / "sub").mkdir()
+        (Path(tmp) / "sub" / "b.png").write_bytes(b"png")
+        return (_marker_bytes("calibrate", {"a.ply": Path(tmp) / "a.ply", "sub/b.png": Path(tmp) / "sub" / "b.png"}),)
+
+
+def _output_marker(path: Path):
+    """A folder holding a (mutated) marker and the files a good marker lists:
+    an output folder is either the command's own or refused, never a crash."""
+    from studio.io.output import MARKER, OutputFolder
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        (folder / "a.ply").write_bytes(b"ply")
+        (folder / "sub").mkdir()
+        (folder / "sub" / "b.png").write_bytes(b"png")
+        (folder / MARKER).write_bytes(path.read_bytes())
+        return OutputFolder(folder, "calibrate")
+
+
+def _seed_photo_sizes() -> tuple[bytes, ...]:
+    """Photos whose sizes detectors cannot take (a 6 KB PNG of 2 megapixels
+    with a side of 40,000 aborted MediaPipe): the header says so."""
+    from PIL import Image
+
+    out = []
+    for size, fmt in (((17000, 40), "PNG"), ((40, 9000), "PNG"), ((3000, 300), "GIF"), ((640, 480), "PNG")):
+        buf = io.BytesIO()
+        Image.new("L", size).save(buf, format=fmt)
+        out.append(buf.getvalue())
+    return tuple(out)
 
 
 def _seed_fap() -> bytes:
@@ -267,6 +354,10 @@ def targets() -> list[Target]:
     mesh_loader = getattr(load_generic_mesh, "__wrapped__", load_generic_mesh)
     return [
         Target("fdp", ".fdp.json", (_seed_fdp(),), read_fdp_file),
+        Target("fdp_provenance", ".fdp.json", _seed_fdp_provenance(), read_fdp_file),
+        Target("speech_text", ".txt", _seed_speech_text(), _speech_text),
+        Target("output_marker", ".json", _seed_output_marker(), _output_marker),
+        Target("photo_sizes", ".img", _seed_photo_sizes(), lambda p: read_photo(p), text=False),
         Target("fap", ".fap", (_seed_fap(),), read_fap),
         Target("trajectory", ".json", (_seed_trajectory(),), read_trajectory),
         Target("landmarks_pts", ".pts", (pts,), read_landmarks),

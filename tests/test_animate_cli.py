@@ -87,7 +87,7 @@ def test_animate_to_gif_and_frames_folder(capsys, tmp_path, face_file, fap_file)
         assert gif.n_frames == 5 and gif.size == (96, 96)
         assert gif.info["duration"] == 40  # ms: 25 fps
     code, _, _ = run_cli(capsys, "animate", face_file, "--fap", fap_file, "--out", tmp_path / "frames", "--size", 96)
-    pngs = sorted((tmp_path / "frames").iterdir())
+    pngs = sorted(p for p in (tmp_path / "frames").iterdir() if p.suffix == ".png")
     assert code == 0 and [p.name for p in pngs] == [f"frame_{k:05d}.png" for k in range(5)]
     first, last = (np.asarray(Image.open(p).convert("RGB"), dtype=float) for p in (pngs[0], pngs[-1]))
     assert np.abs(first - last).mean() > 2.0  # the head turned and the jaw opened

@@ -11,12 +11,19 @@ import pytest
 
 from studio import cli
 from studio.io.fdp_file import read_fdp_file, write_fdp_file
+from studio.io.output import MARKER
 
 
 def run_cli(capsys, *args):
     code = cli.main(list(args))
     out = capsys.readouterr()
     return code, out.out, out.err
+
+
+def listing(folder: Path) -> list[str]:
+    """The visible entries of an output folder (its marker checked apart)."""
+    assert (folder / MARKER).is_file()
+    return sorted(p.name for p in folder.iterdir() if p.name != MARKER)
 
 
 def all_files(folder: Path) -> dict[str, bytes]:
@@ -31,7 +38,7 @@ def random_run(tmp_path_factory):
 
 
 def test_random_writes_every_format_sheet_and_manifest(random_run, calibrator):
-    names = sorted(p.name for p in random_run.iterdir())
+    names = listing(random_run)
     assert names == ["contact_sheet.png", "face_0000", "face_0001", "face_0002", "manifest.json"]
     for k in range(3):
         files = sorted(p.name for p in (random_run / f"face_{k:04d}").iterdir())
@@ -113,16 +120,15 @@ def test_failure_mid_run_leaves_no_partial_files(capsys, tmp_path, monkeypatch):
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "random", "--count", "3", "--size", "64", "--out", str(out))
     assert code == 2 and "No space left on device" in err and err.count("\n") == 1
-    names = sorted(p.name for p in out.iterdir())
-    assert names == ["face_0000"]  # the finished face; nothing of the failed one
-    assert len(list((out / "face_0000").iterdir())) == 6
+    assert not out.exists()  # a run's files appear together, or none do
+    assert not [p for p in tmp_path.iterdir() if p.name != "out"]  # no temporaries either
 
 
 def test_calibrate_an_fdp_file(capsys, tmp_path, random_sets):
     src = write_fdp_file(tmp_path / "mine.fdp.json", random_sets[4])
     code, stdout, _ = run_cli(capsys, "calibrate", str(src), "--out", str(tmp_path / "out"), "--size", "64")
     assert code == 0 and "max feature-point error" in stdout
-    files = sorted(p.name for p in (tmp_path / "out").iterdir())
+    files = listing(tmp_path / "out")
     assert files == ["mine.fdp.json", "mine.glb", "mine.mtl", "mine.obj", "mine.ply", "mine.png"]
 
 
@@ -157,7 +163,7 @@ def test_calibrate_nan_and_unknown_ids(capsys, tmp_path, random_sets):
 def test_database_command(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "database", "--count", "25", "--seed", "3", "--out", str(tmp_path / "db"))
     assert code == 0
-    names = sorted(p.name for p in (tmp_path / "db").iterdir())
+    names = listing(tmp_path / "db")
     assert names == ["database.csv", "database.parquet", "fdp_model.npz", "measure_distributions.png",
                      "measure_summary.csv", "measure_summary.json"]
 
@@ -170,7 +176,7 @@ def test_info(capsys):
 def test_gallery(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "gallery", "--out", str(tmp_path / "g"))
     assert code == 0
-    assert sorted(p.name for p in (tmp_path / "g").iterdir()) == [
+    assert listing(tmp_path / "g") == [
         "caricatures.png", "demo_clip.fap", "demo_clip.gif", "expression_transfer.png", "expressions.png",
         "feature_points.png", "identikit_shapes.png", "measure_distributions.png", "random_faces.png",
         "speech.mp4", "speech_frames.png", "visemes.png"]

@@ -24,7 +24,7 @@ def test_parser_survives_mutated_files(name, tmp_path):
 def test_every_parser_is_a_target():
     """FDP files, .fap files, rules and data files, landmark files, images, meshes."""
     names = set(TARGETS)
-    for needed in ("fdp", "fap", "trajectory", "landmarks_pts", "landmarks_json", "photo", "skin_texture",
+    for needed in ("fdp", "fdp_provenance", "speech_text", "output_marker", "photo_sizes", "fap", "trajectory", "landmarks_pts", "landmarks_json", "photo", "skin_texture",
                    "mesh_archive", "rules_identikit", "rules_measures", "rules_proportions", "data_phonemes",
                    "data_muscles", "data_feature_points"):
         assert needed in names

@@ -436,7 +436,7 @@ def test_cli_identikit_writes_a_face(capsys, tmp_path, space):
                                 "--set", "skin_tone=tan", "--formats", NO_RENDER, "--out", str(out))
     assert code == 0, err
     assert "2 of 2 requests met" in stdout and err == ""
-    assert sorted(p.name for p in out.iterdir()) == sorted(
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == sorted(
         f"identikit.{ext}" for ext in ("fdp.json", "obj", "mtl", "glb", "ply"))
     doc = read_fdp_file(out / "identikit.fdp.json")
     assert position_of(space, doc.points, "nose_length") == pytest.approx(70.0, abs=0.6)

@@ -59,7 +59,7 @@ def test_photo_with_given_landmarks(capsys, rendered, tmp_path, studio):
     face, image, pts = rendered
     code, out, err = run(capsys, "photo", image, "--landmarks", pts, "--out", tmp_path / "o", "--formats", "fdp,glb")
     assert code == 0, err
-    names = sorted(p.name for p in (tmp_path / "o").iterdir())
+    names = sorted(p.name for p in (tmp_path / "o").iterdir() if not p.name.startswith("."))
     assert names == ["face.fdp.json", "face.glb", "fit.json", "landmarks.png"]
     assert json.loads((tmp_path / "o" / "fit.json").read_text())["camera"]["model"] == "perspective"
     doc = json.loads((tmp_path / "o" / "fit.json").read_text())

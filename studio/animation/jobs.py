@@ -2,31 +2,37 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 from pathlib import Path
 
 from PIL import Image
 
 from ..errors import StudioError
-from ..io.atomic import atomic_path, prepare_output_dir
+from ..io.atomic import remove_tree
 from ..io.fap_file import read_fap
+from ..io.output import OutputFile, OutputFolder
 from .faps import check_track
 
 MESH_SUFFIXES = (".obj", ".glb", ".ply")
 
 
 def write_expression(studio, face_path, name: str, intensity: float, out, view: str = "front",
-                     size: int = 512) -> Path:
-    """Render (or export) a face with an expression (intensity 0..63)."""
-    out = _check_pose_output(out)
+                     size: int = 512, force: bool = False) -> Path:
+    """Render (or export) a face with an expression (intensity 0..63); an
+    existing ``out`` is replaced only with ``force``."""
+    targets = _check_pose_output(out, force)
     face = studio.load_face(face_path)
-    return _write_pose(studio, face, face.animator.expression(name, intensity), out, view, size)
+    return _write_pose(studio, face, face.animator.expression(name, intensity), targets, view, size)
 
 
-def write_viseme(studio, face_path, viseme, amount: float, out, view: str = "front", size: int = 512) -> Path:
-    """Render (or export) a face with a viseme (number or phoneme; amount 0..1)."""
-    out = _check_pose_output(out)
+def write_viseme(studio, face_path, viseme, amount: float, out, view: str = "front", size: int = 512,
+                 force: bool = False) -> Path:
+    """Render (or export) a face with a viseme (number or phoneme; amount 0..1); an
+    existing ``out`` is replaced only with ``force``."""
+    targets = _check_pose_output(out, force)
     face = studio.load_face(face_path)
-    return _write_pose(studio, face, face.animator.viseme(viseme, amount), out, view, size)
+    return _write_pose(studio, face, face.animator.viseme(viseme, amount), targets, view, size)
 
 
 def check_size(size) -> int:
@@ -36,39 +42,58 @@ def check_size(size) -> int:
     return size
 
 
-def _check_pose_output(out) -> Path:
-    out = Path(out)
-    if out.suffix.lower() not in (".png",) + MESH_SUFFIXES:
-        raise StudioError(f"output {out.name}: use .png, .obj, .glb or .ply")
-    return out
+def _check_pose_output(out, force: bool) -> tuple[OutputFile, ...]:
+    """The picture or mesh file (an OBJ comes with its .mtl beside it)."""
+    main = OutputFile(out, force, (".png",) + MESH_SUFFIXES)
+    if main.path.suffix.lower() == ".obj":
+        return main, OutputFile(main.path.with_suffix(".mtl"), force)
+    return (main,)
 
 
-def _write_pose(studio, face, vertices, out: Path, view: str, size: int) -> Path:
+def _write_pose(studio, face, vertices, targets: tuple[OutputFile, ...], view: str, size: int) -> Path:
+    out = targets[0].path
     suffix = out.suffix.lower()
-    prepare_output_dir(out.parent if str(out.parent) else ".")
-    if suffix == ".png":
-        image = Image.fromarray(face.render_vertices(vertices, view, size))
-        with atomic_path(out) as tmp:
-            image.save(tmp, format="PNG")
-        return out
-    from ..io.mesh_export import write_glb, write_obj, write_ply
+    with contextlib.ExitStack() as stack:
+        temporaries = [stack.enter_context(t.writing()) for t in targets]
+        if suffix == ".png":
+            Image.fromarray(face.render_vertices(vertices, view, size)).save(temporaries[0], format="PNG")
+        elif suffix == ".obj":
+            from ..io.mesh_export import write_obj
 
-    {".obj": write_obj, ".glb": write_glb, ".ply": write_ply}[suffix](out, vertices, studio.mesh, face.appearance)
+            # the OBJ names its .mtl: both are made under their own names in a
+            # scratch folder, then moved to the checked targets
+            scratch = targets[0].scratch()
+            os.mkdir(scratch)
+            stack.callback(remove_tree, scratch)
+            write_obj(scratch / out.name, vertices, studio.mesh, face.appearance)
+            os.replace(scratch / out.name, temporaries[0])
+            os.replace(scratch / out.with_suffix(".mtl").name, temporaries[1])
+        else:
+            from ..io.mesh_export import write_glb, write_ply
+
+            {".glb": write_glb, ".ply": write_ply}[suffix](temporaries[0], vertices, studio.mesh, face.appearance)
     return out
 
 
 def write_animation(studio, face_path, fap_path, out, view: str = "front", size: int = 512,
-                    progress=None, warn=None, trajectory_path=None, antialias: bool = False) -> tuple[Path, int]:
+                    progress=None, warn=None, trajectory_path=None, antialias: bool = False,
+                    force: bool = False) -> tuple[Path, int]:
     """Animate a face from a .fap file (or a feature-point trajectory) into a clip,
     GIF, frames folder or animated GLB.
 
     Every input is read and checked before anything is rendered or written:
     a bad frame anywhere fails the job at once, with no output. ``antialias``
-    renders frames with 4x multisampling (about half the speed).
+    renders frames with 4x multisampling (about half the speed). ``out``
+    with a suffix is a new file (or ``force``), without one a frames folder
+    (see :mod:`studio.io.output`).
     """
     from ..render.renderer import VIEWS
 
-    out = Path(out)
+    suffix = Path(str(out)).suffix.lower()
+    if suffix and suffix not in (".mp4", ".gif", ".glb"):
+        raise StudioError(f"output {Path(str(out)).name}: use .mp4, .gif, .glb, or a folder name for PNG frames")
+    target = OutputFile(out, force, (".mp4", ".gif", ".glb")) if suffix else OutputFolder(out, "animate", force)
+    out = target.path
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
     check_size(size)
@@ -88,13 +113,13 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
     face = studio.load_face(face_path)
     animator = face.animator
     states = animator.states(track, warn) if fap_path is not None else animator.trajectory_states(trajectory)
-    prepare_output_dir(out.parent if str(out.parent) else ".")
-    if out.suffix.lower() == ".glb":
-        from .gltf import write_animated_glb
+    with target.writing() as tmp:
+        if suffix == ".glb":
+            from .gltf import write_animated_glb
 
-        write_animated_glb(out, animator, states, fps, face.appearance)
-        return out, count
-    write_clip_frames(out, face, states, fps, view, size, progress, count, antialias=antialias)
+            write_animated_glb(tmp, animator, states, fps, face.appearance)
+        else:
+            write_clip_frames(tmp, face, states, fps, view, size, progress, count, antialias=antialias)
     return out, count
 
 
@@ -163,17 +188,19 @@ def mix_sheet(face, weights: dict[str, float], size: int = 512) -> Image.Image:
 
 
 def write_expression_mix(studio, face_path, items, out, method: str = "displacement",
-                         formats=("png", "glb"), size: int = 512) -> tuple[list[Path], dict[str, float]]:
+                         formats=("png", "glb"), size: int = 512,
+                         force: bool = False) -> tuple[list[Path], dict[str, float]]:
     """A face showing a mix of the basic expressions, written into the folder ``out``.
 
     ``items`` are ``name=weight`` words. Files: ``<face>_<mix>.png`` (neutral,
     displacement and muscle versions side by side) and the chosen method's
     mesh as ``<face>_<mix>.obj`` / ``.glb`` / ``.ply``. Everything is checked
-    before anything is written; the folder appears whole or not at all.
+    before anything is written; the folder appears whole or not at all
+    (a new, empty or earlier ``expression-mix`` folder, or ``force``).
     """
     from ..animation.expression_transfer import parse_mix
     from ..face import check_formats
-    from ..io.atomic import atomic_dir
+    from ..io.atomic import atomic_path
     from ..io.mesh_export import write_glb, write_obj, write_ply
 
     weights = parse_mix(items)
@@ -181,11 +208,12 @@ def write_expression_mix(studio, face_path, items, out, method: str = "displacem
         raise StudioError(f"method must be 'displacement' or 'muscles', not {method!r}")
     formats = check_formats(formats, MIX_FORMATS)
     check_size(size)
+    target = OutputFolder(out, "expression-mix", force)
     face = studio.load_face(face_path)
     stem = f"{face.name}_{mix_label(weights)}"
     vertices = face.expression_mix(weights, method)
     written = []
-    with atomic_dir(Path(out)) as stage:
+    with target.writing() as stage:
         if "png" in formats:
             with atomic_path(stage / f"{stem}.png") as tmp:
                 mix_sheet(face, weights, size).save(tmp, format="PNG")
@@ -199,4 +227,4 @@ def write_expression_mix(studio, face_path, items, out, method: str = "displacem
         if "ply" in formats:
             write_ply(stage / f"{stem}.ply", vertices, studio.mesh, face.appearance)
             written.append(f"{stem}.ply")
-    return [Path(out) / w for w in written], weights
+    return [target.path / w for w in written], weights

@@ -29,13 +29,16 @@ import numpy as np
 
 from ..errors import DataFileError, StudioError
 from ..generic.fapu import compute_fapu
-from ..io.datafile import read_text
+from ..io.datafile import load_json, read_text
+from ..io.fap_file import MAX_FPS, MAX_FRAMES, MIN_FPS
 from .bounded import bounded_lstsq
 from .faps import POINT_RIDGE, FapAnimator, _fdp_basis
 from .rig import RigState
 
 FORMAT = "face-studio-trajectory"
-MAX_BYTES = 512 << 20
+#: A parsed JSON number list takes about ten times its text: 64 MB of text
+#: is some 0.7 GB in memory, enough for an hour of 20 points at 30 fps.
+MAX_BYTES = 64 << 20
 LOWER_GROUPS = (2, 6, 8)
 JOINT_POINTS = ("2.1", "3.1", "3.2", "3.3", "3.4")
 #: Alternations of the joint estimate and the muscle solve per frame.
@@ -66,8 +69,9 @@ def parse_trajectory(doc, where: str = "trajectory") -> Trajectory:
     if doc.get("units", "mm") != "mm":
         raise DataFileError(f"{where}: units must be 'mm'")
     fps = doc.get("fps")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or not 0 < fps <= 1000:
-        raise DataFileError(f"{where}: fps must be a number in (0, 1000]")
+    if (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps)
+            or not MIN_FPS <= fps <= MAX_FPS):
+        raise DataFileError(f"{where}: fps must be a number from {MIN_FPS:g} to {MAX_FPS:g}")
     points = doc.get("points")
     ids = load_feature_points().ids
     if not isinstance(points, list) or not points:
@@ -80,6 +84,8 @@ def parse_trajectory(doc, where: str = "trajectory") -> Trajectory:
     frames = doc.get("frames")
     if not isinstance(frames, list) or not frames:
         raise DataFileError(f"{where}: 'frames' must be a non-empty list")
+    if len(frames) > MAX_FRAMES:
+        raise DataFileError(f"{where}: {len(frames):,} frames; at most {MAX_FRAMES:,} (an hour at 30 fps)")
 
     def block(rows, label):
         if not isinstance(rows, list) or len(rows) != len(points):
@@ -105,11 +111,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
     """Read and validate a trajectory file."""
     path = Path(path)
     text = read_text(path, "trajectory file", max_bytes=MAX_BYTES)
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise DataFileError(f"{path.name}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
-    return parse_trajectory(doc, path.name)
+    return parse_trajectory(load_json(text, path.name), path.name)
 
 
 def write_trajectory(path: str | Path, trajectory: Trajectory) -> Path:

@@ -4,6 +4,7 @@ a local, offline studio."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,8 @@ from pathlib import Path
 from ..errors import StudioError
 
 MAIN = Path(__file__).with_name("main.py")
+#: How long the server may take to stop after SIGTERM before it is killed.
+STOP_TIMEOUT_S = 10.0
 
 
 def app_command(port: int = 8501, host: str = "127.0.0.1", browser: bool = False) -> list[str]:
@@ -37,8 +40,47 @@ def app_command(port: int = 8501, host: str = "127.0.0.1", browser: bool = False
             "--global.developmentMode", "false"]
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the server gets SIGTERM when the process that started it dies,
+    however it dies (even SIGKILL, which no handler sees)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def run_app(port: int = 8501, host: str = "127.0.0.1", browser: bool = False) -> int:
-    """Serve the app until interrupted; returns Streamlit's exit code."""
+    """Serve the app until interrupted or terminated; returns Streamlit's exit code.
+
+    SIGTERM, SIGINT and SIGHUP are passed on to the Streamlit server, which
+    is waited for: it never outlives this process (it would keep serving the
+    port, reparented to PID 1).
+    """
     env = dict(os.environ)
     env.setdefault("PYOPENGL_PLATFORM", "egl")
-    return subprocess.call(app_command(port, host, browser), env=env)
+    child = subprocess.Popen(app_command(port, host, browser), env=env,
+                             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+
+    def forward(signum, _frame):
+        if child.poll() is None:
+            child.send_signal(signal.SIGTERM if signum == signal.SIGHUP else signum)
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
+    try:
+        while True:
+            try:
+                return child.wait()
+            except KeyboardInterrupt:  # the handler forwarded it; wait for the server to stop
+                continue
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if child.poll() is None:
+            child.terminate()
+            try:
+                child.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()

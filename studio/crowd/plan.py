@@ -25,6 +25,12 @@ from ..population.sampling import check_seed, check_sigma, truncated_normal_batc
 
 BATCH = CROWD_PLAN_BATCH
 MAX_TRIES_PER_FACE = CROWD_MAX_TRIES_PER_FACE
+#: Memory the plan holds per face (scores, measures, the distance search and
+#: the manifest rows: 10 million faces took about 15 GB).
+PLAN_BYTES_PER_FACE = 1500
+#: Most faces in one crowd: about 3 GB of planning, an eighth of this 24 GB
+#: machine (bigger crowds: several crowds with different seeds).
+MAX_COUNT = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -136,7 +142,7 @@ def plan_crowd(studio, count: int, seed: int = 0, sigma: float = 3.0, min_distan
     studio : Studio
         Its FDP model, rigid parts and measures are used.
     count : int
-        Faces wanted, 1 to 10,000,000.
+        Faces wanted, 1 to ``MAX_COUNT``.
     seed : int
     sigma : float
         Each PCA score truncated at ``±sigma`` SD.
@@ -157,8 +163,9 @@ def plan_crowd(studio, count: int, seed: int = 0, sigma: float = 3.0, min_distan
     """
     from ..calibration.rigid import rigid_consistent
 
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= 10_000_000:
-        raise StudioError(f"count must be a whole number from 1 to 10,000,000, not {count!r}")
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_COUNT:
+        raise StudioError(f"count must be a whole number from 1 to {MAX_COUNT:,} (planning holds about "
+                          f"{PLAN_BYTES_PER_FACE} bytes of memory a face), not {count!r}")
     seed, sigma = check_seed(seed), check_sigma(sigma)
     try:
         min_distance = float(min_distance)

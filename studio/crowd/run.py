@@ -27,7 +27,7 @@ import numpy as np
 
 from ..constants import CROWD_SHARD_SIZE
 from ..errors import StudioError
-from ..io.atomic import write_bytes_atomic
+from ..io.atomic import TEMP_PREFIX, write_bytes_atomic
 from .plan import CrowdPlan, plan_crowd
 from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path, worker_studio
 
@@ -75,9 +75,18 @@ def _request(count, seed, sigma, min_distance, ranges, formats, shard_size) -> d
             "shard_size": int(shard_size), "thumbnail_size": THUMBNAIL_SIZE}
 
 
-def _check_folder(out: Path, request: dict) -> None:
-    """A new folder, or one holding this very crowd (then the run resumes)."""
+def _check_folder(out: Path, request: dict | None, force: bool = False) -> None:
+    """A new folder, or one holding this very crowd (then the run resumes);
+    with ``force`` also a non-empty folder holding no crowd (nothing in it is
+    touched but the crowd's own files). Without ``request`` only what can be
+    told before the crowd is planned."""
     spec = out / "crowd.json"
+    if out.is_symlink() and not out.exists():
+        raise StudioError(f"crowd folder {out} is a broken symbolic link")
+    if out.exists() and not out.is_dir():
+        raise StudioError(f"crowd folder {out} is a file, not a folder")
+    if spec.is_file() and request is None:
+        return
     if spec.is_file():
         try:
             old = json.loads(spec.read_text(encoding="utf-8"))
@@ -92,14 +101,16 @@ def _check_folder(out: Path, request: dict) -> None:
             k = changed[0]
             raise StudioError(f"{out} holds another crowd ({k} {old.get(k)!r}, not {request[k]!r}): "
                               f"use a new folder, or the same arguments to resume")
-    elif out.exists() and any(out.iterdir()):
-        raise StudioError(f"{out} is not empty and holds no crowd: use a new folder")
+    elif out.exists() and not force and any(not name.startswith(TEMP_PREFIX) for name in os.listdir(out)):
+        raise StudioError(f"{out} is not empty and holds no crowd: use a new folder, or --force to add the "
+                          f"crowd to it (nothing else in it is touched)")
 
 
 def _remove_leftovers(out: Path) -> int:
-    """Temporary files of a killed run (``.name.tmp-PID-xxxx``)."""
+    """Temporary files of a killed run (:data:`~studio.io.atomic.TEMP_PREFIX`;
+    called under the crowd's lock, so no live run of this crowd writes them)."""
     gone = 0
-    for path in out.rglob(".*.tmp-*"):
+    for path in out.rglob(f"{TEMP_PREFIX}*"):
         if path.is_file():
             path.unlink()
             gone += 1
@@ -169,7 +180,7 @@ def plain_main():
 def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_distance: float = 0.0,
               ranges: dict | None = None, formats=CROWD_FORMATS, scheduler: str | None = None,
               workers: int | None = None, shard_size: int = SHARD_SIZE, progress=None,
-              local: bool = False) -> CrowdRun:
+              local: bool = False, force: bool = False) -> CrowdRun:
     """Make (or finish) a crowd of ``count`` distinct random faces in ``out``.
 
     Parameters
@@ -191,18 +202,22 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
         ``progress(total)`` -> a bar with ``update(n)`` and ``close()`` (faces).
     local : bool
         Make the shards in this process, without Dask (tests, debugging).
+    force : bool
+        Make the crowd in a non-empty folder that holds no crowd (its other
+        files are left alone).
     """
     formats = check_formats(formats)
     if isinstance(shard_size, bool) or not isinstance(shard_size, int) or not 1 <= shard_size <= 100_000:
         raise StudioError("shard_size must be a whole number from 1 to 100,000")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 512):
         raise StudioError("workers must be a whole number from 1 to 512")
+    out = Path(out)
+    _check_folder(out, None, force)  # before the planning, which may take minutes
     clock = time.perf_counter()
     plan = plan_crowd(studio, count, seed, sigma, min_distance, ranges)
     plan_s = time.perf_counter() - clock
-    out = Path(out)
     request = _request(count, plan.seed, plan.sigma, plan.min_distance, plan.ranges, formats, shard_size)
-    _check_folder(out, request)
+    _check_folder(out, request, force)
     jobs = _jobs(out, plan, formats, shard_size)
     # the cluster first: an unreachable scheduler leaves nothing written
     client = cluster = None
@@ -337,7 +352,7 @@ def verify_crowd(out: str | Path) -> tuple[int, list[str]]:
                 problems.append(f"{name} is missing")
             elif sha256(path.read_bytes()) != digest:
                 problems.append(f"{name} does not match its checksum")
-    leftovers = [p.name for p in out.rglob(".*.tmp-*")]
+    leftovers = [p.name for p in out.rglob(f"{TEMP_PREFIX}*")]
     if leftovers:
         problems.append(f"{len(leftovers)} temporary files left, e.g. {leftovers[0]}")
     return len(ids), problems

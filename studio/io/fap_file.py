@@ -27,10 +27,14 @@ from .atomic import write_bytes_atomic
 from .datafile import read_text
 
 N_FAPS = 68
-#: Frame rates outside this range are not animation.
-MAX_FPS = 1000.0
-MAX_FRAMES = 1_000_000
-MAX_BYTES = 256 << 20
+#: Frame rates outside this range are not animation (and below one frame a
+#: second a GIF's delays and a GLB's timestamps stop making sense).
+MIN_FPS, MAX_FPS = 1.0, 1000.0
+#: Most frames in one stream: an hour at 30 fps. The track holds about 0.7 kB
+#: a frame and a clip's rig states about 1 kB (a million frames took 2 GB).
+MAX_FRAMES = 108_000
+#: A frame's two lines take at most about 600 bytes (all 68 FAPs masked).
+MAX_BYTES = 64 << 20
 
 
 @dataclass
@@ -84,11 +88,12 @@ def parse_fap(text: str, where: str = "FAP file") -> FapTrack:
     DataFileError
         One line naming the file, the line number and the problem.
     """
-    lines = [(k + 1, ln.split()) for k, ln in enumerate(text.splitlines())]
-    lines = [(n, t) for n, t in lines if t and not t[0].startswith("#")]
+    # tokens are split a line at a time: a list of every line's tokens would
+    # take ten times the text's size
+    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
         raise DataFileError(f"{where}: empty (no header line)")
-    n, head = lines[0]
+    n, head = lines[0][0], lines[0][1].split()
     if len(head) != 4:
         raise DataFileError(f"{where}: line {n}: the header must be '<version> <name> <fps> <frames>', "
                             f"got {len(head)} fields")
@@ -99,10 +104,11 @@ def parse_fap(text: str, where: str = "FAP file") -> FapTrack:
         count = int(head[3])
     except ValueError:
         raise DataFileError(f"{where}: line {n}: version and fps must be numbers, frames a whole number") from None
-    if not np.isfinite(fps) or fps <= 0 or fps > MAX_FPS:
-        raise DataFileError(f"{where}: line {n}: fps must be in (0, {MAX_FPS:g}], not {head[2]}")
+    if not np.isfinite(fps) or not MIN_FPS <= fps <= MAX_FPS:
+        raise DataFileError(f"{where}: line {n}: fps must be {MIN_FPS:g} to {MAX_FPS:g}, not {head[2][:40]}")
     if not 0 <= count <= MAX_FRAMES:
-        raise DataFileError(f"{where}: line {n}: frame count must be 0..{MAX_FRAMES}, not {count}")
+        raise DataFileError(f"{where}: line {n}: frame count must be 0..{MAX_FRAMES:,} (an hour at 30 fps; "
+                            f"longer streams: split them), not {head[3][:40]}")
     body = lines[1:]
     if len(body) != 2 * count:
         raise DataFileError(f"{where}: the header promises {count} frames ({2 * count} lines after it), "
@@ -114,7 +120,8 @@ def parse_fap(text: str, where: str = "FAP file") -> FapTrack:
     vis = np.zeros(3, dtype=int)
     expr = np.zeros(4, dtype=int)
     for f in range(count):
-        (nm, mask_tokens), (nd, data) = body[2 * f], body[2 * f + 1]
+        (nm, mask_line), (nd, data_line) = body[2 * f], body[2 * f + 1]
+        mask_tokens, data = mask_line.split(), data_line.split()
         if len(mask_tokens) != N_FAPS:
             raise DataFileError(f"{where}: line {nm}: a mask line has {N_FAPS} flags, this one {len(mask_tokens)}")
         if any(t not in ("0", "1") for t in mask_tokens):

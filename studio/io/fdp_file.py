@@ -35,7 +35,7 @@ from ..generic.fapu import FAPU, compute_fapu
 from ..generic.feature_points import load_feature_points
 from ..render.materials import Appearance
 from .atomic import write_bytes_atomic
-from .datafile import read_text, text_from_bytes
+from .datafile import load_json, read_text, text_from_bytes
 
 FORMAT = "face-studio-fdp"
 FORMAT_VERSION = 1
@@ -148,11 +148,99 @@ def parse_fdp_document(doc, where: str = "FDP file") -> FDPFile:
         fapu = compute_fapu(points, fdps)
     except Exception as exc:  # StudioError: name the file
         raise DataFileError(f"{where}: {exc}") from None
-    generator = doc.get("generator", {})
+    generator = check_generator(doc.get("generator", {}), f"{where}: generator")
     measures = doc.get("measures", {})
     appearance = Appearance.from_dict(doc["appearance"], f"{where}: appearance") if "appearance" in doc else None
-    return FDPFile(points=points, fapu=fapu, generator=generator if isinstance(generator, dict) else {},
+    return FDPFile(points=points, fapu=fapu, generator=generator,
                    measures=measures if isinstance(measures, dict) else {}, appearance=appearance)
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _whole(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _text(v) -> bool:
+    return isinstance(v, str)
+
+
+def _numbers(n: int):
+    return lambda v: isinstance(v, list) and len(v) == n and all(_number(c) for c in v)
+
+
+def _table_of(check):
+    return lambda v: isinstance(v, dict) and all(isinstance(k, str) and check(x) for k, x in v.items())
+
+
+def _unmet(v) -> bool:
+    return isinstance(v, list) and all(
+        isinstance(u, dict) and _text(u.get("request")) and _number(u.get("off_by", 0)) for u in v)
+
+
+def _requests(v) -> bool:
+    return (isinstance(v, dict) and set(v) <= {"values", "categories"}
+            and _table_of(_number)(v.get("values", {})) and _table_of(_text)(v.get("categories", {})))
+
+
+def _side(v) -> bool:
+    return (isinstance(v, dict) and _text(v.get("photo")) and _text(v.get("landmarks"))
+            and _numbers(3)(v.get("yaw_pitch_roll_deg")))
+
+
+#: What the studio reads back from the provenance of each generator it knows:
+#: key -> (check, required, what it should be). Other keys, and generators
+#: of other names, are kept as they are.
+GENERATOR_KEYS = {
+    "random": {"seed": (_whole, True, "a whole number"), "index": (_whole, True, "a whole number"),
+               "sigma": (_number, True, "a number"), "model": (lambda v: isinstance(v, dict), False, "an object"),
+               "crowd_id": (_whole, False, "a whole number")},
+    "identikit": {"requests": (_requests, True, "an object of values (numbers) and categories (names)"),
+                  "source": (_text, True, "text"), "unmet": (_unmet, True, "a list of unmet requests")},
+    "photo": {"photo": (_text, True, "text"), "landmarks": (_text, True, "text"), "nme": (_number, True, "a number"),
+              "yaw_pitch_roll_deg": (_numbers(3), True, "three numbers"),
+              "profile": (_side, False, "an object of photo, landmarks and yaw_pitch_roll_deg"),
+              "texture_from_photo": (_number, False, "a number")},
+    "caricature": {"factor": (_number, True, "a number"), "mode": (_text, True, "text"),
+                   "source": (lambda v: isinstance(v, dict) and _text(v.get("name")), True,
+                              "an object with the source face's name")},
+}
+#: Caricatures of caricatures nest their sources; deeper is not a studio file.
+MAX_GENERATOR_DEPTH = 32
+
+
+def check_generator(generator, where: str = "generator", depth: int = 0) -> dict:
+    """Validate a face's provenance (the FDP file's ``generator`` object).
+
+    Free-form JSON, except that the keys the studio reads back for the
+    generators it knows (:data:`GENERATOR_KEYS`) must be there and of the
+    right type; a caricature's source provenance is checked the same way.
+
+    Raises
+    ------
+    DataFileError
+        Naming the generator and the key.
+    """
+    if not isinstance(generator, dict):
+        raise DataFileError(f"{where}: must be an object, not {type(generator).__name__}")
+    if depth > MAX_GENERATOR_DEPTH:
+        raise DataFileError(f"{where}: sources nested more than {MAX_GENERATOR_DEPTH} deep")
+    name = generator.get("name")
+    if name is not None and not isinstance(name, str):
+        raise DataFileError(f"{where}: 'name' must be text, not {type(name).__name__}")
+    for key, (check, required, expected) in GENERATOR_KEYS.get(name, {}).items():
+        if key not in generator:
+            if required:
+                raise DataFileError(f"{where}: a {name} face's provenance needs '{key}' ({expected})")
+            continue
+        if not check(generator[key]):
+            raise DataFileError(f"{where}: '{key}' of a {name} face must be {expected}, "
+                                f"not {json.dumps(generator[key])[:40]}")
+    if name == "caricature" and "generator" in generator["source"]:
+        check_generator(generator["source"]["generator"], f"{where}: source", depth + 1)
+    return generator
 
 
 def read_fdp_file(path: str | Path) -> FDPFile:
@@ -174,19 +262,4 @@ def parse_fdp_bytes(data: bytes, where: str = "FDP file") -> FDPFile:
 
 def parse_fdp_text(text: str, where: str = "FDP file") -> FDPFile:
     """Parse and validate an FDP file's text."""
-    if not text.strip():
-        raise DataFileError(f"{where}: empty file")
-    try:
-        doc = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        raise DataFileError(f"{where}: malformed or truncated JSON ({exc.msg} at line {exc.lineno}, "
-                            f"column {exc.colno})") from None
-    except ValueError as exc:
-        raise DataFileError(f"{where}: {exc}") from None
-    except RecursionError:
-        raise DataFileError(f"{where}: JSON nested too deeply") from None
-    return parse_fdp_document(doc, where)
-
-
-def _reject_constant(name: str):
-    raise ValueError(f"non-finite number {name} in JSON")
+    return parse_fdp_document(load_json(text, where), where)

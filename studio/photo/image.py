@@ -15,6 +15,37 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 
 from ..constants import PHOTO_MAX_MEGAPIXELS
 from ..errors import StudioError
+from ..io.datafile import read_bytes
+
+#: Longest side of a photo, pixels. OpenCV and MediaPipe abort the process
+#: (SIGABRT, no message) on a side of 32,768 or more; no camera makes 16k.
+MAX_SIDE = 16384
+#: Longest side over shortest: a face photo is no strip (and a 200000x32
+#: strip was the upload that brought the detector down).
+MAX_ASPECT = 8.0
+#: Largest photo file: a 50-megapixel JPEG is some 30 MB.
+MAX_BYTES = 64 << 20
+
+
+def check_dimensions(width: int, height: int, name: str = "photo") -> None:
+    """Refuse sizes no detector should see (read from the header, before decoding).
+
+    Raises
+    ------
+    StudioError
+        Sides beyond :data:`MAX_SIDE` or below 32, an aspect beyond
+        :data:`MAX_ASPECT`, more than ``PHOTO_MAX_MEGAPIXELS``.
+    """
+    if max(width, height) > MAX_SIDE:
+        raise StudioError(f"{name}: {width}x{height} pixels; a photo's sides may be at most {MAX_SIDE:,} pixels")
+    if min(width, height) < 32:
+        raise StudioError(f"{name}: {width}x{height} pixels is too small for a face")
+    if max(width, height) > MAX_ASPECT * min(width, height):
+        raise StudioError(f"{name}: {width}x{height} pixels is a strip, not a photo (sides at most "
+                          f"{MAX_ASPECT:g} to 1)")
+    if width * height > PHOTO_MAX_MEGAPIXELS * 1e6:
+        raise StudioError(f"{name}: {width}x{height} is {width * height / 1e6:.0f} megapixels; photos may have "
+                          f"at most {PHOTO_MAX_MEGAPIXELS:g}")
 
 
 @dataclass(frozen=True)
@@ -52,26 +83,22 @@ def read_photo(source: str | Path | bytes, name: str | None = None) -> Photo:
     """
     if isinstance(source, (bytes, bytearray)):
         name = name or "photo"
+        if len(source) > MAX_BYTES:
+            raise StudioError(f"{name}: {len(source):,} bytes; a photo file may have at most {MAX_BYTES:,}")
         stream = io.BytesIO(source)
     else:
         path = Path(source)
         name = name or path.name
         if not path.exists():
             raise StudioError(f"photo not found: {path}")
-        if path.is_dir():
-            raise StudioError(f"{path} is a folder, not a photo")
-        stream = path
-    limit = int(PHOTO_MAX_MEGAPIXELS * 1e6)
+        stream = io.BytesIO(read_bytes(path, "photo", MAX_BYTES))
     try:
         with warnings.catch_warnings():
             # Pillow warns above its own limit and raises above twice it; the
             # studio's limit is checked before decoding, with its own message.
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             with Image.open(stream) as img:
-                w, h = img.size
-                if w * h > limit:
-                    raise StudioError(f"{name}: {w}x{h} is {w * h / 1e6:.0f} megapixels; photos may have at most "
-                                      f"{PHOTO_MAX_MEGAPIXELS:g}")
+                check_dimensions(*img.size, name)  # from the header: nothing is decoded yet
                 exif = img.getexif()
                 img.load()
                 upright = ImageOps.exif_transpose(img)
@@ -86,8 +113,7 @@ def read_photo(source: str | Path | bytes, name: str | None = None) -> Photo:
     except (OSError, SyntaxError, ValueError) as exc:  # truncated or corrupt data
         raise StudioError(f"{name}: a broken or truncated image ({exc})") from None
     pixels = np.asarray(rgb, dtype=np.uint8)
-    if min(pixels.shape[:2]) < 32:
-        raise StudioError(f"{name}: {pixels.shape[1]}x{pixels.shape[0]} pixels is too small for a face")
+    check_dimensions(pixels.shape[1], pixels.shape[0], name)
     return Photo(np.ascontiguousarray(pixels), name, _focal_px(exif, pixels.shape[1], pixels.shape[0]))
 
 

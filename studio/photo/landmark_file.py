@@ -18,7 +18,6 @@ shows part of the face, as a profile does (``allow_missing``).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import numpy as np
 
 from ..constants import PHOTO_MIN_VISIBLE
 from ..errors import DataFileError, StudioError
-from ..io.datafile import read_text, text_from_bytes
+from ..io.datafile import load_json, read_text, text_from_bytes
 
 FORMAT = "face-studio-landmarks"
 FORMAT_VERSION = 1
@@ -139,14 +138,7 @@ def _parse_pts(text: str, name: str) -> np.ndarray:
 
 
 def _parse_json(text: str, name: str) -> np.ndarray:
-    def constant(c):
-        raise ValueError(f"non-finite number {c}")
-    try:
-        doc = json.loads(text, parse_constant=constant)
-    except json.JSONDecodeError as exc:
-        raise DataFileError(f"{name}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
-    except (ValueError, RecursionError) as exc:
-        raise DataFileError(f"{name}: {exc}") from None
+    doc = load_json(text, name)
     if not isinstance(doc, dict):
         raise DataFileError(f"{name}: not a JSON object")
     if doc.get("format") == FORMAT:
@@ -157,7 +149,8 @@ def _parse_json(text: str, name: str) -> np.ndarray:
     elif "groups" in doc and doc.get("version") in (2, 3):  # menpo LJSON: (y, x)
         groups = doc["groups"]
         group = next(iter(groups.values()), None) if isinstance(groups, dict) else None
-        pts = group.get("landmarks", {}).get("points") if isinstance(group, dict) else None
+        marks = group.get("landmarks") if isinstance(group, dict) else None
+        pts = marks.get("points") if isinstance(marks, dict) else None
         swap = True
     else:
         raise DataFileError(f"{name}: 'format' must be {FORMAT!r}")

@@ -132,10 +132,11 @@ class FaceDatabase:
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
-        from ..io.atomic import atomic_path, prepare_output_dir
+        from ..io.atomic import atomic_path
         from ..render.plots import measure_distributions
 
-        out = prepare_output_dir(out_dir)
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
         table = pa.table(self.columns())
         meta = {"generator": "face-studio database", "seed": str(self.seed), "sigma": str(self.sigma),
                 "units": "mm (feature points and mm-measures)",

@@ -9,7 +9,7 @@ does not grow with the clip's length.
 
 from __future__ import annotations
 
-import tempfile
+import contextlib
 import wave
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,9 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import StudioError
-from ..io.atomic import atomic_path, prepare_output_dir
+from ..io.atomic import remove_tree
+from ..io.output import OutputFile
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".wav", ".fap", ".glb")
+#: Longest speech a clip may hold, s: an hour of 30 fps video is about 45
+#: minutes of rendering at 512² on two cores (the 100,000-character limit on
+#: the text does not bound it: a character may take a second to say).
+MAX_SECONDS = 3600.0
 
 
 @dataclass(frozen=True)
@@ -49,17 +54,14 @@ def parse_expression(text: str | None) -> tuple[int, int] | None:
     return number, int(round(value))
 
 
-def check_outputs(outs) -> tuple[Path, ...]:
-    """Output files, each with a known suffix, no two alike."""
-    paths = tuple(Path(o) for o in outs)
-    if not paths:
+def check_outputs(outs, force: bool = False) -> tuple[OutputFile, ...]:
+    """Output files, each with a known suffix, no two alike, new (or ``force``)."""
+    targets = tuple(OutputFile(o, force, OUTPUT_SUFFIXES) for o in outs)
+    if not targets:
         raise StudioError("give an output: clip.mp4, clip.gif, speech.wav, track.fap or clip.glb")
-    for p in paths:
-        if p.suffix.lower() not in OUTPUT_SUFFIXES:
-            raise StudioError(f"output {p.name}: use .mp4, .gif, .wav, .fap or .glb")
-    if len({p.resolve() for p in paths}) != len(paths):
+    if len({t.path.resolve() for t in targets}) != len(targets):
         raise StudioError("the same output is given twice")
-    return paths
+    return targets
 
 
 def write_wav(path: Path, audio: np.ndarray, sample_rate: int) -> None:
@@ -72,7 +74,7 @@ def write_wav(path: Path, audio: np.ndarray, sample_rate: int) -> None:
 
 def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: int = 175,
                  expression: str | None = None, fps: float = 30.0, size: int = 512, view: str = "front",
-                 seed: int = 0, progress=None) -> SpeechClip:
+                 seed: int = 0, progress=None, force: bool = False, max_seconds: float = MAX_SECONDS) -> SpeechClip:
     """Make a face say a text; write each of ``outs`` (by suffix).
 
     Parameters
@@ -87,6 +89,12 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
         ``name:intensity`` held while speaking, e.g. ``joy:30``.
     progress : callable, optional
         ``progress(total)`` -> a bar with ``update(n)`` and ``close()``.
+    force : bool
+        Replace existing output files (otherwise they are refused).
+    max_seconds : float
+        Refuse texts that take longer to say.
+
+    All outputs appear together when every one is made, or none does.
     """
     from ..animation.faps import check_track, load_visemes
     from ..animation.jobs import check_size
@@ -94,7 +102,8 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     from .track import SpeechStyle, speech_track
     from .tts import synthesize
 
-    paths = check_outputs(outs)
+    targets = check_outputs(outs, force)
+    paths = tuple(t.path for t in targets)
     held = parse_expression(expression)
     try:
         fps = float(fps)
@@ -106,45 +115,45 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
     speech = synthesize(text, voice, rate_wpm)
+    if speech.duration > max_seconds:
+        raise StudioError(f"the text takes {speech.duration:.0f} s to say; a clip holds at most {max_seconds:g} s")
     from ..face import Face
 
     face = face_path if isinstance(face_path, Face) else studio.load_face(face_path)
     track = speech_track(speech.phonemes, speech.sample_rate, speech.duration, fps, load_visemes(),
                          SpeechStyle(expression=held, seed=seed))
     check_track(track, "speech track")
-    for p in paths:
-        prepare_output_dir(p.parent if str(p.parent) else ".")
     animator = face.animator
     suffixes = {p.suffix.lower() for p in paths}
     # the rig states: solved frame by frame as one animated output is drawn
     # (overlapping with the drawing), or once for several (about 1 kB a frame)
     animated = suffixes & {".mp4", ".gif", ".glb"}
     states = animator.states(track) if len(animated) == 1 else list(animator.states(track)) if animated else []
-    written = []
-    with tempfile.TemporaryDirectory() as tmp:
-        wav = Path(tmp) / "speech.wav"
+    with contextlib.ExitStack() as stack:
+        temporaries = [stack.enter_context(t.writing()) for t in targets]
+        wav = targets[0].scratch(".wav")  # beside the outputs: a killed run's is removed by the next
+        stack.callback(remove_tree, wav)
         if ".mp4" in suffixes:
             # the clip's sound: padded with silence to the end of the last frame,
             # so the two streams are of one length
             padded = int(round(len(track) * speech.sample_rate / fps))
             write_wav(wav, np.pad(speech.audio, (0, max(padded - len(speech.audio), 0))), speech.sample_rate)
-        for p in paths:
+        for p, tmp in zip(paths, temporaries):
             suffix = p.suffix.lower()
             if suffix == ".wav":
-                with atomic_path(p) as t:
-                    write_wav(t, speech.audio, speech.sample_rate)
+                write_wav(tmp, speech.audio, speech.sample_rate)
             elif suffix == ".fap":
                 from ..io.fap_file import write_fap
 
-                write_fap(p, track)
+                write_fap(tmp, track)
             elif suffix == ".glb":
                 from ..animation.gltf import write_animated_glb
 
-                write_animated_glb(p, animator, states, fps, face.appearance)
+                write_animated_glb(tmp, animator, states, fps, face.appearance)
             else:
                 from ..animation.jobs import write_clip_frames
 
-                write_clip_frames(p, face, states, fps, view, size, progress, len(track),
+                write_clip_frames(tmp, face, states, fps, view, size, progress, len(track),
                                   audio_path=wav if suffix == ".mp4" else None)
-            written.append(p)
+    written = list(paths)
     return SpeechClip(tuple(written), len(track), speech.duration, len(speech.phonemes))

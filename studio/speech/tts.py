@@ -215,6 +215,13 @@ def check_text(text) -> str:
                 from None
     if not isinstance(text, str):
         raise StudioError("the text must be a string")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        # a command line's undecodable bytes arrive as surrogates U+DC80..U+DCFF
+        code = ord(text[exc.start])
+        what = f"byte {code - 0xDC00:#04x}" if 0xDC80 <= code <= 0xDCFF else f"lone surrogate U+{code:04X}"
+        raise StudioError(f"the text is not valid UTF-8 ({what} at character {exc.start})") from None
     text = text.replace("\0", " ")
     if not text.strip():
         raise StudioError("the text is empty: give something to say")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Callable
 
@@ -26,6 +27,10 @@ class PageSpec:
             self.run()
         except StudioError as exc:
             st.error(str(exc))
+        except Exception as exc:  # a bug, not the user's input: in full in the server's log, one line here
+            logging.getLogger(__name__).exception("the %s page failed", self.title)
+            st.error(f"Something went wrong on this page ({type(exc).__name__}); the server's log has the "
+                     f"details. The other pages and your current face are unaffected.")
 
 
 PAGES: tuple[PageSpec, ...] = (

@@ -13,6 +13,10 @@ from .. import state
 
 SAMPLE = "Hello! I am a face from the studio. Papa bought me a map of the moon."
 SIZES = {"preview (256 px)": 256, "full (512 px)": 512}
+#: Longest clip the app makes, s: about 45 s of rendering at 512² on two
+#: cores, which every other session of the server shares (the CLI makes up
+#: to an hour).
+APP_MAX_SECONDS = 60.0
 
 
 @st.cache_resource(show_spinner=False)
@@ -56,7 +60,7 @@ def _clip(face, fingerprint: str, text: str, voice: str, rate: int, expression: 
     with tempfile.TemporaryDirectory() as tmp:
         mp4, fap = Path(tmp) / "speech.mp4", Path(tmp) / "speech.fap"
         clip = write_speech(state.studio(), face, text, [mp4, fap], voice, rate, expression, 30.0, size,
-                            progress=_Bar)
+                            progress=_Bar, max_seconds=APP_MAX_SECONDS)
         summary = f"{clip.duration:.1f} s of speech, {clip.phonemes} phonemes, {clip.frames} frames"
         clips[key] = (mp4.read_bytes(), fap.read_bytes(), summary)
     while len(clips) > KEEP:
