@@ -32,6 +32,24 @@ def chromium() -> str | None:
     return os.environ.get("FACE_STUDIO_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+def browser_missing(skip_module: bool = False) -> str | None:
+    """Why the browser tests cannot run here (None: they can). With
+    ``skip_module``, skip the calling test module instead, unless
+    ``FACE_STUDIO_REQUIRE_BROWSER=1`` (CI), where that is an error."""
+    try:
+        import playwright.sync_api  # noqa: F401
+        reason = None if chromium() else "Chromium is not installed (Debian: apt-get install chromium)"
+    except ImportError:
+        reason = "the playwright package is not installed"
+    if reason and skip_module:
+        import pytest
+
+        if os.environ.get("FACE_STUDIO_REQUIRE_BROWSER") == "1":
+            raise RuntimeError(f"browser tests required, but {reason}")
+        pytest.skip(reason, allow_module_level=True)
+    return reason
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -11,32 +11,18 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import re
 import time
 
 import pytest
 import trimesh
 
-from browser_session import app_server, chromium, launch, move_slider, open_page, viewer_state
+from browser_session import app_server, browser_missing, launch, move_slider, open_page, viewer_state
 
 pytestmark = [pytest.mark.browser, pytest.mark.render]
 
 
-def _missing() -> str | None:
-    try:
-        import playwright.sync_api  # noqa: F401
-    except ImportError:
-        return "the playwright package is not installed"
-    if not chromium():
-        return "Chromium is not installed (Debian: apt-get install chromium)"
-    return None
-
-
-if _missing():
-    if os.environ.get("FACE_STUDIO_REQUIRE_BROWSER") == "1":
-        raise RuntimeError(f"browser tests required, but {_missing()}")
-    pytest.skip(_missing(), allow_module_level=True)
+browser_missing(skip_module=True)
 
 
 @pytest.fixture(scope="module")

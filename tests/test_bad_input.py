@@ -247,3 +247,29 @@ def test_demo_fap_still_reads():
 
     track = read_fap(data_root() / "gallery" / "demo_clip.fap")
     assert len(track) > 10 and np.isfinite(track.values).all()
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 300 kB filesystem (root only: skipped where a tmpfs cannot be mounted)."""
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(mnt)],
+                                           capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here")
+    yield mnt
+    subprocess.run(["umount", str(mnt)], check=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("words", [
+    ["crowd", "--count", "40", "--shard-size", "10", "--workers", "2"],
+    ["random", "--count", "2", "--size", "64"],
+])
+def test_a_full_disk_is_one_line(full_disk, words):
+    proc = subprocess.run([sys.executable, "-m", "studio.cli", *words, "--out", str(full_disk / "o")],
+                          capture_output=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count(b"\n") == 1 and b"No space left on device" in proc.stderr, proc.stderr
+    if words[0] == "random":
+        assert os.listdir(full_disk) == []  # the run's files appear together or not at all

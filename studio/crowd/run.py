@@ -143,10 +143,12 @@ def _client(scheduler: str | None, workers: int | None):
     """A Dask client: of the cluster at ``scheduler``, or of a new LocalCluster."""
     from dask.distributed import Client, LocalCluster
 
-    # Dask logs every worker's start and stop at INFO: shown only when the
-    # caller asked for INFO (face-studio -v)
-    if logging.getLogger().getEffectiveLevel() > logging.INFO:
-        logging.getLogger("distributed").setLevel(logging.WARNING)
+    # Dask logs every worker's start and stop at INFO, and a failed task as a
+    # multi-line ERROR with its traceback before the crowd's own one-line
+    # error: all shown only when the caller asked for INFO (face-studio -v)
+    verbose = logging.getLogger().getEffectiveLevel() <= logging.INFO
+    if not verbose:
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
     if scheduler:
         try:
             return Client(scheduler, timeout="5s"), None
@@ -155,7 +157,7 @@ def _client(scheduler: str | None, workers: int | None):
     n = workers or os.cpu_count() or 1
     with plain_main():
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR, env=dict(WORKER_ENV))
+                               silence_logs=logging.INFO if verbose else logging.CRITICAL, env=dict(WORKER_ENV))
     return Client(cluster), cluster
 
 
