@@ -34,7 +34,7 @@ def page() -> None:
         return
     st.markdown(f"**{face.name}** — {state.describe(face)} · Mahalanobis distance {face.mahalanobis:.2f}")
     try:
-        name = check_name(st.text_input("File name", face.name, key="exp_name", max_chars=64))
+        name = check_name(st.text_input("File name", face.name, key="exp_name", max_chars=64).strip(), "File name")
     except StudioError as exc:
         st.error(str(exc))
         name = None
