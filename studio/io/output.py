@@ -351,7 +351,8 @@ class OutputFile:
         if not p.name or p.name in (".", ".."):
             raise StudioError(f"{self.what} {p}: give a file name")
         if self.suffixes is not None and p.suffix.lower() not in self.suffixes:
-            raise StudioError(f"{self.what} {p.name}: use {', '.join(self.suffixes)}")
+            choices = f"a {self.suffixes[0]} file" if len(self.suffixes) == 1 else ", ".join(self.suffixes)
+            raise StudioError(f"{self.what} {p.name}: use {choices}")
         if p.is_dir():
             raise StudioError(f"{self.what} {p} is a folder")
         if os.path.lexists(p) and not self.force:

@@ -434,8 +434,9 @@ class FaceRenderer:
         yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
         camera = scene.add(pyrender.PerspectiveCamera(yfov=yfov, znear=DISTANCE * 0.5, zfar=DISTANCE * 1.6))
         lights = []
-        for direction, intensity in LIGHTS:
-            node = scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity))
+        for k, (direction, intensity) in enumerate(LIGHTS):
+            # named in LIGHTS' order: the scene binds them by name (see _ordered_scene_class)
+            node = scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity), name=f"{k:03d} light")
             lights.append((node, np.array(direction)))
         return scene, prims, camera, lights
 
@@ -466,7 +467,8 @@ class FaceRenderer:
 
 
 def _ordered_scene_class():
-    """A pyrender Scene that draws its meshes in the order they were added.
+    """A pyrender Scene that draws its meshes and binds its lights in the
+    order they were added.
 
     pyrender keeps mesh nodes in a set and sorts opaque ones by their pose,
     which ties for the face's parts, so they were drawn in an order set by
@@ -474,6 +476,14 @@ def _ordered_scene_class():
     wins, so a pixel could change by a grey level from one process to
     another: a crowd made on two workers was not byte-identical to one made
     on one. Mesh nodes are named ``NNN material`` and drawn by name.
+
+    Its light nodes are a set too, iterated in the order of the nodes'
+    addresses, and that order is the order of the shader's uniform array
+    ``directional_lights[i]`` and so of its float32 sum over the lights.
+    Float addition is not associative: with the four lights bound in another
+    order, 1 to 3 pixels of a 256² or 512² face came out a grey level apart,
+    so the same seed gave different PNGs in two processes. Light nodes are
+    named ``NNN light`` and bound by name.
     """
     global _OrderedScene
     if _OrderedScene is None:
@@ -483,6 +493,11 @@ def _ordered_scene_class():
             @property
             def mesh_nodes(self):
                 return sorted(self._mesh_nodes, key=lambda n: n.name or "")
+
+            @property
+            def light_nodes(self):
+                # pyrender only iterates this (binding uniforms, shadow passes)
+                return sorted(super().light_nodes, key=lambda n: n.name or "")
 
         _OrderedScene = OrderedScene
     return _OrderedScene
