@@ -308,6 +308,8 @@ def run(args: argparse.Namespace) -> int:
                                          args.formats, args.size, args.profile, args.profile_landmarks,
                                          force=args.force)
         g = face.generator
+        for doubt in g.get("fit_warnings", ()):
+            _warn(doubt)
         side = g.get("profile")
         also = "" if side is None else (f"; profile from {side['landmarks']} landmarks at yaw "
                                         f"{side['yaw_pitch_roll_deg'][0]:.0f} deg")

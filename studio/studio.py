@@ -347,6 +347,8 @@ class Studio:
         generator = {"name": "photo", "photo": photo.name, "landmarks": result.landmark_source,
                      "nme": round(result.nme(), 5), "yaw_pitch_roll_deg": [round(v, 2) for v in
                                                                             result.fit.yaw_pitch_roll_deg]}
+        if result.warnings:  # doubts about the fit, for the CLI and the face's record
+            generator["fit_warnings"] = list(result.warnings)
         if result.profile is not None:
             generator["profile"] = {"photo": side.name, "landmarks": result.profile_source,
                                     "yaw_pitch_roll_deg": [round(v, 2) for v in result.profile.yaw_pitch_roll_deg]}

@@ -137,7 +137,7 @@ def test_menpo_ljson_is_y_x(rng):
      "non-finite|NaN"),
     (lambda p: json.dumps({"format": "face-studio-landmarks", "format_version": 2, "points": p.tolist()}),
      "format_version"),
-    (lambda p: "{ not json", "malformed JSON|'format' must be"),
+    (lambda p: "{ not json", "malformed or truncated JSON|'format' must be"),
     (lambda p: json.dumps({"format": "face-studio-landmarks", "format_version": 1, "points": (p + 900).tolist()}),
      "outside the 400x400 image"),
     (lambda p: pts_text(p).replace("{", "").replace("}", ""), "no \\{"),

@@ -14,15 +14,34 @@ backends register with :func:`register_backend`.
 
 Coordinates are image pixels, x to the right and y down, the centre of the
 top-left pixel at (0, 0).
+
+Both backends are native code (C++ with OpenCV inside), and native code can
+abort the whole process with no Python exception to catch: MediaPipe and
+OpenCV did so (SIGABRT) on a photo side of 32,768 pixels. With
+``isolated=True`` (as ``face-studio photo`` and the app detect) a backend runs
+in one long-lived worker process of its own, started on first use and again
+after a crash: an abort there ends the worker, not the server, and comes back
+as a one-line :class:`~studio.errors.StudioError`. The worker also keeps the
+backends' C++ log lines (glog/absl ``W0000 ...``, TensorFlow Lite's ``INFO:``)
+off the terminal, and returns the very landmarks in-process detection gives.
 """
 
 from __future__ import annotations
 
+import atexit
 import logging
 import os
+import pickle
+import signal
+import socket
+import subprocess
+import sys
 import tempfile
 import threading
+import warnings
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -84,7 +103,7 @@ def frontality(landmarks: np.ndarray) -> float:
     return float(np.mean(ratios))
 
 
-def detect_faces(image: np.ndarray, backend: str = "mediapipe") -> list[DetectedFace]:
+def detect_faces(image: np.ndarray, backend: str = "mediapipe", isolated: bool = False) -> list[DetectedFace]:
     """All faces a backend finds, the largest and most frontal first.
 
     Parameters
@@ -93,23 +112,51 @@ def detect_faces(image: np.ndarray, backend: str = "mediapipe") -> list[Detected
         RGB photo.
     backend : str
         A registered backend name (:func:`backends`).
+    isolated : bool
+        Run the backend in the detector's worker process (see the module
+        docstring), so that native code aborting on a photo cannot end this
+        process; the landmarks are the same. A backend whose factory cannot
+        be pickled (a lambda, a local function) runs in this process.
 
     Returns
     -------
     list of DetectedFace
         Sorted by size × frontality, best first; empty when none was found.
+
+    Raises
+    ------
+    StudioError
+        An unknown backend, a backend not installed, not an RGB image, or
+        (isolated) the detector crashed or did not finish on this photo.
     """
     if backend not in _BACKENDS:
         raise StudioError(f"unknown landmark detector {backend!r}; available: {', '.join(backends()) or 'none'}")
     image = np.ascontiguousarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise StudioError("the photo must be an (H, W, 3) RGB image of 8-bit values")
+    factory = _BACKENDS[backend]
+    if isolated and _picklable(factory):
+        found = _WORKER.detect(backend, factory, image)
+    else:
+        if isolated:
+            log.warning("landmark detector %r cannot run in a worker process (its factory cannot be "
+                        "pickled); detecting in this process", backend)
+        found = _instance(backend)(image)
     faces = []
-    for points in _instance(backend)(image):
+    for points in found:
+        points = np.asarray(points, dtype=np.float64)
         lo, hi = points.min(axis=0), points.max(axis=0)
         faces.append(DetectedFace(points, np.r_[lo, hi], frontality(points), backend))
     faces.sort(key=lambda f: f.size * (0.5 + 0.5 * f.frontality), reverse=True)
     return faces
+
+
+def _picklable(factory: Callable[[], Backend]) -> bool:
+    try:
+        pickle.dumps(factory)
+    except Exception:  # pickle raises several kinds (PicklingError, AttributeError, TypeError)
+        return False
+    return True
 
 
 _instances: dict[str, Backend] = {}
@@ -210,7 +257,6 @@ def _dlib_backend() -> Backend:
         raise StudioError("the dlib landmark detector is not installed; it is for non-commercial use only "
                           "(pip install dlib-bin face-recognition-models; see the README)") from exc
     import importlib.util
-    from pathlib import Path
 
     # face_recognition_models' own helper needs pkg_resources (gone from new setuptools): find its folder
     spec = importlib.util.find_spec("face_recognition_models")
@@ -237,3 +283,202 @@ def _dlib_backend() -> Backend:
 
 register_backend("mediapipe", _mediapipe_backend)
 register_backend("dlib", _dlib_backend)
+
+
+# --- the isolated worker process ------------------------------------------------
+#: Seconds one photo may take in the worker (a 50-megapixel photo takes seconds)
+#: before the worker is stopped and the photo refused: a hung native call must
+#: not hold every later photo.
+DETECT_TIMEOUT_S = 300.0
+#: Longest tail of the worker's native log quoted in a crash message.
+CRASH_NOTE_CHARS = 160
+
+
+class _Worker:
+    """One long-lived process that runs landmark backends, one photo at a time.
+
+    A fresh interpreter (``python -c``), not a fork: a fork of a server with
+    threads (Streamlit's) and OpenGL or MediaPipe state can deadlock, and
+    multiprocessing's ``spawn`` would import the caller's main script again
+    in the worker, which a script without a ``__main__`` guard runs again in
+    full. It loads numpy, this module and the backend, and takes the
+    caller's ``sys.path`` so that a registered backend's factory unpickles
+    there. After a crash or a timeout the next photo starts a new one. Its
+    stdout and stderr go to a log file of its own, emptied before each photo:
+    that keeps the C++ log lines off the terminal, and its last line names a
+    native failure in the crash message. Python warnings raised there are
+    re-issued here, so the caller's filters still apply to them. In a
+    session of its own, Ctrl+C at a terminal reaches only the caller, which
+    decides; the worker leaves when its connection closes.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._process: subprocess.Popen | None = None
+        self._conn = None
+        self._log_path: str | None = None
+        self._owner = os.getpid()
+
+    def detect(self, name: str, factory: Callable[[], Backend], image: np.ndarray) -> list[np.ndarray]:
+        with self._lock:
+            self._adopt()
+            if self._process is None or self._process.poll() is not None:
+                self._start()
+            try:
+                try:
+                    self._conn.send((name, factory, image))
+                except OSError:  # it died since the last photo (killed from outside): once more
+                    self._start()
+                    self._conn.send((name, factory, image))
+                reply = self._reply(name)
+            except BaseException:
+                # a crash, a timeout, or Ctrl+C / a stopped rerun while waiting: the worker is
+                # mid-photo or gone, so its next reply would be stale; start afresh next time
+                self._stop(kill=True)
+                raise
+        kind, payload, caught = reply
+        for message, category, filename, lineno in caught:
+            warnings.warn_explicit(message, category, filename, lineno)
+        if kind == "raise":
+            raise payload
+        return payload
+
+    def _reply(self, name: str):
+        """The worker's answer, or StudioError when it died or took too long."""
+        if self._conn.poll(DETECT_TIMEOUT_S):
+            try:
+                return self._conn.recv()
+            except (EOFError, OSError):  # the worker died: EOF on its end of the socket
+                pass
+            try:
+                code = self._process.wait(5.0)
+            except subprocess.TimeoutExpired:
+                code = None
+            note = self._log_tail()
+            raise StudioError(f"the landmark detector crashed on this photo ({name}, {_exit_text(code)}"
+                              f"{': ' + note if note else ''}); try another photo, or give its landmarks")
+        raise StudioError(f"the landmark detector did not finish this photo within {DETECT_TIMEOUT_S:g} s "
+                          f"({name}); try a smaller photo, or give its landmarks")
+
+    def _log_tail(self) -> str:
+        try:
+            with open(self._log_path, "rb") as f:
+                f.seek(max(os.fstat(f.fileno()).st_size - 4096, 0))
+                lines = [ln.strip() for ln in f.read().decode("utf-8", "replace").splitlines()]
+        except (OSError, TypeError):
+            return ""
+        last = next((ln for ln in reversed(lines) if ln), "")
+        return last if len(last) <= CRASH_NOTE_CHARS else last[: CRASH_NOTE_CHARS - 1] + "…"
+
+    def _start(self) -> None:
+        self._stop(kill=True)
+        fd, self._log_path = tempfile.mkstemp(prefix="face-studio-detector-", suffix=".log")
+        here, there = socket.socketpair()
+        package_root = str(Path(__file__).resolve().parents[2])  # the folder holding ``studio``
+        code = (f"import sys; sys.path.insert(0, {package_root!r}); "
+                f"from studio.photo.detect import _serve; _serve({there.fileno()})")
+        try:
+            # O_APPEND: after the worker empties its log (ftruncate) writes start again at 0
+            with os.fdopen(os.dup(fd), "ab") as log_file:
+                self._process = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                                                 stdout=log_file, stderr=log_file, pass_fds=(there.fileno(),),
+                                                 start_new_session=True, close_fds=True)
+        finally:
+            os.close(fd)
+            there.close()  # only the worker holds its end: its death is EOF here
+        self._conn = Connection(here.detach())
+        self._conn.send(list(sys.path))
+
+    def _stop(self, kill: bool = False) -> None:
+        process, conn, path = self._process, self._conn, self._log_path
+        self._process = self._conn = self._log_path = None
+        if conn is not None:
+            try:
+                if not kill and process is not None and process.poll() is None:
+                    conn.send(None)  # done: the worker returns
+            except OSError:
+                pass
+            conn.close()  # EOF: an idle worker returns
+        if process is not None:
+            if kill:
+                process.kill()
+            try:
+                process.wait(5.0)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        if path is not None:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+
+    def _adopt(self) -> None:
+        """In a forked copy of the caller the worker is the parent's: leave it alone."""
+        if self._owner != os.getpid():
+            self._process = self._conn = self._log_path = None
+            self._owner = os.getpid()
+
+    def close(self) -> None:
+        """Stop the worker (it starts again on the next photo)."""
+        with self._lock:
+            self._adopt()
+            self._stop()
+
+
+def _exit_text(code: int | None) -> str:
+    """How a process ended, for a message: "signal SIGABRT", "exit code 1"."""
+    if code is None:
+        return "no exit status"
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit code {code}"
+
+
+def _serve(fd: int) -> None:
+    """The worker's loop (in its own process; stdout and stderr are its log):
+    the caller's ``sys.path``, then (name, factory, image) in and
+    ("ok" | "raise", value, warnings) out, until None or the end of the connection."""
+    conn = Connection(fd)
+    try:
+        sys.path[:] = conn.recv()
+    except EOFError:
+        return
+    made: dict[str, tuple[Callable[[], Backend], Backend]] = {}
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:  # the caller is gone
+            return
+        if job is None:
+            return
+        name, factory, image = job
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.ftruncate(2, 0)  # this photo's log only (stdout and stderr share the file)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")  # the caller's filters decide
+            try:
+                if name not in made or made[name][0] is not factory:
+                    made[name] = (factory, factory())
+                reply = ("ok", [np.asarray(p, dtype=np.float64) for p in made[name][1](image)])
+            except Exception as exc:  # noqa: BLE001 - handed to the caller, raised there
+                reply = ("raise", exc)
+        notes = [(str(w.message), w.category, w.filename, w.lineno) for w in caught]
+        try:
+            conn.send((*reply, notes))
+        except Exception as exc:  # noqa: BLE001 - an exception or a warning that does not pickle
+            conn.send(("raise", RuntimeError(f"landmark detector {name!r}: {type(exc).__name__}: {exc}"), []))
+
+
+_WORKER = _Worker()
+atexit.register(_WORKER.close)
+
+
+def close_worker() -> None:
+    """Stop the detector's worker process, if one runs (the next isolated
+    detection starts a new one)."""
+    _WORKER.close()

@@ -50,8 +50,12 @@ def page() -> None:
     if edits is not None and edits[0] != here:
         edits = st.session_state[EDITS] = None  # another photo, face or file: the drags were for the old one
     if edits is not None:
-        face, result = state.photo_face(data, upload.name, edits[1], EDITED_NAME, 0, *extra)
-    else:
+        try:
+            face, result = state.photo_face(data, upload.name, edits[1], EDITED_NAME, 0, *extra)
+        except StudioError as exc:  # dragged until they fit no face (refused): back to the found ones
+            st.error(f"{exc} — the dragged landmarks are dropped")
+            edits = st.session_state[EDITS] = None
+    if edits is None:
         face, result = state.photo_face(data, upload.name, None if marks is None else marks.getvalue(),
                                         None if marks is None else marks.name, which, *extra)
     state.set_current(face)
@@ -64,6 +68,8 @@ def page() -> None:
     source = "dragged in the app" if edits is not None else g["landmarks"]
     st.markdown(f"Landmarks: **{source}** · fitted landmarks off by **{g['nme']:.3f}** of the eye "
                 f"distance · head turned {yaw:.0f}°, tilted {pitch:.0f}°, rolled {roll:.0f}°")
+    for doubt in result.warnings:  # a fit kept, but one to check (see photo/pipeline.py)
+        st.warning(doubt)
     if result.profile is not None:
         with st.expander(f"Profile: {g['profile']['landmarks']} landmarks, head turned "
                          f"{g['profile']['yaw_pitch_roll_deg'][0]:.0f}°", expanded=False):
