@@ -57,12 +57,13 @@ def free_port() -> int:
 
 
 @contextmanager
-def app_server(log: Path):
-    """Serve the app on a free port for the duration; yields its base URL."""
-    port = free_port()
-    env = dict(os.environ, PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"))
+def serve(command: list[str], port: int, log: Path, env: dict | None = None, cwd: str | None = None):
+    """Run an app server command on ``port`` until it answers its health check;
+    yields (base URL, process); stops it afterwards."""
+    env = dict(os.environ if env is None else env)
+    env.setdefault("PYOPENGL_PLATFORM", "egl")
     with open(log, "w") as out:
-        proc = subprocess.Popen(app_command(port), stdout=out, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=cwd)
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + STARTUP_SECONDS
@@ -78,13 +79,21 @@ def app_server(log: Path):
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the app server did not answer within {STARTUP_SECONDS} s; see {log}")
             time.sleep(0.3)
-        yield url
+        yield url, proc
     finally:
         proc.terminate()
         try:
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+@contextmanager
+def app_server(log: Path):
+    """Serve the app on a free port for the duration; yields its base URL."""
+    port = free_port()
+    with serve(app_command(port), port, log) as (url, _):
+        yield url
 
 
 def launch(playwright):

@@ -54,3 +54,26 @@ def database(studio):
 def random_sets(studio):
     """100 random FDP sets at k = 3 (the acceptance population)."""
     return np.stack([f.fdps for f in studio.random_faces(100, seed=11, sigma=3.0)])
+
+
+# --- the app in a real browser (tests/test_app_browser.py, tests/test_app_bad_uploads.py) ---
+@pytest.fixture(scope="module")
+def app_url(tmp_path_factory):
+    """The app served on a free port for a test module; its base URL."""
+    from browser_session import app_server
+
+    with app_server(tmp_path_factory.mktemp("app") / "server.log") as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's headless Chromium, driven by Playwright, for a test module."""
+    from playwright.sync_api import sync_playwright
+
+    from browser_session import launch
+
+    with sync_playwright() as p:
+        b = launch(p)
+        yield b
+        b.close()

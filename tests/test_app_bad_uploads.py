@@ -9,29 +9,13 @@ import json
 import pytest
 from PIL import Image
 
-from browser_session import app_server, browser_missing, launch, open_page
+from browser_session import browser_missing, open_page
 from studio.io.fdp_file import fdp_document
 
 pytestmark = [pytest.mark.browser, pytest.mark.render, pytest.mark.slow]
 browser_missing(skip_module=True)
 
 ALERT = '[data-testid="stAlert"]'
-
-
-@pytest.fixture(scope="module")
-def app_url(tmp_path_factory):
-    with app_server(tmp_path_factory.mktemp("app") / "server.log") as url:
-        yield url
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = launch(p)
-        yield b
-        b.close()
 
 
 @pytest.fixture

@@ -17,28 +17,12 @@ import time
 import pytest
 import trimesh
 
-from browser_session import app_server, browser_missing, launch, move_slider, open_page, viewer_state
+from browser_session import browser_missing, move_slider, open_page, viewer_state
 
 pytestmark = [pytest.mark.browser, pytest.mark.render]
 
 
 browser_missing(skip_module=True)
-
-
-@pytest.fixture(scope="module")
-def app_url(tmp_path_factory):
-    with app_server(tmp_path_factory.mktemp("app") / "server.log") as url:
-        yield url
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = launch(p)
-        yield b
-        b.close()
 
 
 @pytest.fixture
