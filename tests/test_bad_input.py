@@ -273,3 +273,23 @@ def test_a_full_disk_is_one_line(full_disk, words):
     assert proc.stderr.count(b"\n") == 1 and b"No space left on device" in proc.stderr, proc.stderr
     if words[0] == "random":
         assert os.listdir(full_disk) == []  # the run's files appear together or not at all
+
+
+@pytest.mark.slow
+def test_out_at_a_mount_root(tmp_path, face_file):
+    """A mount point cannot be renamed ("Device or resource busy"): the studio
+    writes into an existing --out, never renames it (root only: skipped where a
+    tmpfs cannot be mounted)."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(mnt)],
+                                           capture_output=True).returncode:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        for _ in range(2):  # and again: its own earlier output
+            proc = subprocess.run([sys.executable, "-m", "studio.cli", "calibrate", str(face_file), "--formats", "ply",
+                                   "--out", str(mnt)], capture_output=True, timeout=600)
+            assert proc.returncode == 0, proc.stderr
+        assert sorted(os.listdir(mnt)) == [".face-studio-output.json", "face.fdp.json", "face.ply"]
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)

@@ -55,7 +55,7 @@ def read_bytes(path: str | Path, what: str = "file", max_bytes: int = MAX_DATA_F
         if stat.S_ISDIR(mode):
             raise DataFileError(f"{path} is a folder, not a {what}")
         if not stat.S_ISREG(mode):
-            raise DataFileError(f"{path} is not a regular file (a pipe, device or socket): give a {what}")
+            raise DataFileError(f"{path} is not a regular file (a pipe, device or socket): the {what} must be a file")
         handle = os.fdopen(fd, "rb")
     except BaseException:
         os.close(fd)

@@ -257,7 +257,8 @@ class OutputFolder:
             return
         example = sorted(entries)[0]
         raise StudioError(
-            f"{self.what} {p} is not empty ({len(entries)} entries, e.g. {example!r}) and is not an earlier "
+            f"{self.what} {p} is not empty ({len(entries)} entr{'y' if len(entries) == 1 else 'ies'}, e.g. "
+            f"{example!r}) and is not an earlier "
             f"output of '{self.command}': use a new or empty folder, or --force to add to it (files of the "
             f"same names are replaced, nothing else is touched)")
 
