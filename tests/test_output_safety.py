@@ -249,7 +249,7 @@ def test_output_file_rules(tmp_path):
         OutputFile(tmp_path / "a.png")
     with pytest.raises(StudioError, match="is a folder"):
         OutputFile(tmp_path, force=True)
-    with pytest.raises(StudioError, match="use .mp4"):
+    with pytest.raises(StudioError, match="use a .mp4 file"):
         OutputFile(tmp_path / "b.avi", suffixes=(".mp4",))
     os.symlink(tmp_path / "a.png", tmp_path / "l.png")
     target = OutputFile(tmp_path / "l.png", force=True)

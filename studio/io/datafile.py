@@ -200,6 +200,11 @@ def load_versioned_toml(path: str | Path) -> dict[str, Any]:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DataFileError(f"{path.name}: invalid TOML ({exc})") from None
+    except ValueError as exc:  # an integer beyond Python's 4,300 digits
+        raise DataFileError(f"{path.name}: invalid TOML ({str(exc).split(';')[0]})") from None
+    except RecursionError:
+        raise DataFileError(f"{path.name}: invalid TOML (nested too deeply)") from None
+    _check_integers(doc, path.name)
     version = doc.get("format_version")
     if version is None:
         raise DataFileError(f"{path.name}: missing format_version")
@@ -209,6 +214,24 @@ def load_versioned_toml(path: str | Path) -> dict[str, Any]:
             f"(this release reads {SUPPORTED_FORMAT_VERSION})"
         )
     return doc
+
+
+#: Largest integer a data file may hold: one that still converts to a float
+#: (the checks of each value then name what is wrong with it).
+MAX_DATA_INT = 10**300
+
+
+def _check_integers(doc: Any, where: str) -> None:
+    """Refuse integers no data file needs (TOML reads any size; a float of one overflows)."""
+    stack = [doc]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            stack.extend(item.values())
+        elif isinstance(item, list):
+            stack.extend(item)
+        elif isinstance(item, int) and not isinstance(item, bool) and abs(item) > MAX_DATA_INT:
+            raise DataFileError(f"{where}: an integer of {len(str(abs(item)))} digits is out of range")
 
 
 def require(table: dict[str, Any], key: str, kind: type | tuple[type, ...], where: str) -> Any:

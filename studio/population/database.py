@@ -60,7 +60,13 @@ def identity_fdps(coefficients: np.ndarray, chunk: int = 32) -> np.ndarray:
     coefficients = np.atleast_2d(coefficients)
     out = np.empty((len(coefficients), len(fdps), 3))
     for start in range(0, len(coefficients), chunk):
-        heads = identity_heads(coefficients[start:start + chunk], fdps=fdps)
+        block = coefficients[start:start + chunk]
+        # every block padded to ``chunk`` rows: the float32 matrix product picks
+        # its kernels (and so its rounding) by the matrices' sizes, and face i
+        # must come out the same in a database of any size (only (seed, i) count)
+        padded = np.zeros((chunk, block.shape[1]), dtype=block.dtype)
+        padded[:len(block)] = block
+        heads = identity_heads(padded, fdps=fdps)[:len(block)]
         out[start:start + len(heads)] = fdps.positions(heads)
     return out
 

@@ -93,7 +93,16 @@ class FDPModel:
         b = np.asarray(b, dtype=np.float64)
         if b.shape[-1] != self.n_components:
             raise StudioError(f"scores must have {self.n_components} components, not {b.shape[-1]}")
-        flat = self.mean.reshape(-1) + b @ self.components
+        # Component by component, in order, elementwise: every set gets the same
+        # float operations however many are made at once. A matrix product does
+        # not promise that: BLAS chooses its kernels (and so its summation order)
+        # by the matrices' sizes, and on some processors face i of a run of 9
+        # differed from face i of a run of 3 in the last bit (1e-14 mm).
+        rows = b.reshape(-1, b.shape[-1])
+        flat = np.zeros((len(rows), self.components.shape[1]))
+        for k in range(self.n_components):
+            flat += rows[:, k, None] * self.components[k]
+        flat += self.mean.reshape(-1)
         return flat.reshape(b.shape[:-1] + self.mean.shape)
 
     def _check(self, points: np.ndarray) -> np.ndarray:
