@@ -296,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
         formats = check_formats(args.formats)
         target = OutputFolder(args.out, "identikit", args.force)  # before the identikit space is built
         face = studio.identikit_from_settings(settings, name=name)
-        files = face.save(target.path, formats, args.size, force=args.force, command="identikit")
+        files = face.save(target, formats, args.size)
         for miss in face.generator["unmet"]:
             _warn(f"not met: {miss['request']}: wanted {miss['wanted']}, got {miss['got']}")
         asked = sum(len(v) for v in face.generator["requests"].values())
@@ -324,7 +324,7 @@ def run(args: argparse.Namespace) -> int:
                 raise StudioError("--factor and --out are required (or --list)")
             name = None if args.name is None else check_name(args.name, "--name")
             formats = check_formats(args.formats)
-            OutputFolder(args.out, "caricature", args.force)  # before any work
+            target = OutputFolder(args.out, "caricature", args.force)  # before any work
         face = studio.load_face(args.face)
         stats = studio.proportion_stats
         if args.list:
@@ -335,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
         made, c = studio.caricature(face, args.factor, args.top, args.proportions)
         if name:
             made.name = name
-        files = made.save(Path(args.out), formats, args.size, force=args.force, command="caricature")
+        files = made.save(target, formats, args.size)
         folds = made.calibration.folds_left
         print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
               f"{c.distinctiveness:.2f} SD, Mahalanobis {face.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
@@ -356,9 +356,9 @@ def run(args: argparse.Namespace) -> int:
               f"{sum(n.startswith('viseme_') for n in names)} visemes){', textured' if face.texture is not None else ''}")
     elif args.command == "calibrate":
         formats = check_formats(("fdp",) + tuple(f for f in args.formats if f != "fdp"))
-        OutputFolder(args.out, "calibrate", args.force)  # before any work
+        target = OutputFolder(args.out, "calibrate", args.force)  # before any work
         face = studio.load_face(args.fdp_file)
-        files = face.save(Path(args.out), formats, args.size, force=args.force, command="calibrate")
+        files = face.save(target, formats, args.size)
         cal = face.calibration
         print(f"calibrated {args.fdp_file}: max feature-point error {cal.max_error_mm:.4f} mm, "
               f"Mahalanobis distance {face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")

@@ -235,12 +235,13 @@ class Face:
         for key in ("calibration", "_renders", "animator", "_textured_colors", "expression_transfer", "_blendshapes"):
             self.__dict__.pop(key, None)
 
-    def save(self, folder: str | Path, formats=FORMATS, size: int = 512, force: bool = False,
+    def save(self, folder: "str | Path | OutputFolder", formats=FORMATS, size: int = 512, force: bool = False,
              command: str = "face") -> list[Path]:
         """Write the face's files (:meth:`write_files`) into ``folder`` as a whole.
 
         The folder must be new, empty or an earlier output of the same
-        ``command``, unless ``force``: see :mod:`studio.io.output`.
+        ``command``, unless ``force``: see :mod:`studio.io.output`. An
+        :class:`~studio.io.output.OutputFolder` already checked is used as it is.
 
         Returns
         -------
@@ -248,7 +249,7 @@ class Face:
             The files, in their final folder.
         """
         formats = check_formats(formats)
-        target = OutputFolder(folder, command, force)
+        target = folder if isinstance(folder, OutputFolder) else OutputFolder(folder, command, force)
         with target.writing() as stage:
             written = self.write_files(stage, formats, size)
         return [target.path / w for w in written]

@@ -245,15 +245,12 @@ class OutputFolder:
         if marker is not None and marker["command"] == self.command:
             files, odd = _tree_files(p, (MARKER,))
             listed = marker["files"]
-            if not odd and all(rel in listed and _unchanged(path, listed[rel]) for rel, path in files.items()):
-                self.previous = {rel: listed[rel] for rel in files}
+            # the earlier run's files still there, unchanged: this run may replace them
+            self.previous = {rel: listed[rel] for rel, path in files.items()
+                             if rel in listed and _unchanged(path, listed[rel])}
+            if not odd and len(self.previous) == len(files):
                 return
         if self.force:
-            if marker is not None and marker["command"] == self.command:
-                files, _ = _tree_files(p, (MARKER,))
-                listed = marker["files"]
-                self.previous = {rel: listed[rel] for rel, path in files.items()
-                                 if rel in listed and _unchanged(path, listed[rel])}
             return
         example = sorted(entries)[0]
         raise StudioError(
