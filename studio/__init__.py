@@ -22,7 +22,7 @@ def __getattr__(name):  # lazy: keep `import studio` cheap for the CLI
 
         return Face
     if name == "StudioError":
-        from .errors import StudioError
+        from .base.errors import StudioError
 
         return StudioError
     raise AttributeError(name)

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import StudioError
+from .base.errors import StudioError
 
 EXIT_USAGE = 2
 
@@ -263,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"face-studio app: http://{args.host}:{args.port}/ (Ctrl+C stops it)")
         return run_app(args.port, args.host, args.browser)
     from .face import check_formats
-    from .io.output import OutputFile, OutputFolder, check_name
+    from .base.output import OutputFile, OutputFolder, check_name
     from .studio import Studio
 
     studio = Studio()
@@ -363,13 +363,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"calibrated {args.fdp_file}: max feature-point error {cal.max_error_mm:.4f} mm, "
               f"Mahalanobis distance {face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
     elif args.command == "database":
-        from .constants import DATABASE_SEED
+        from .base.constants import DATABASE_SEED
 
         seed = DATABASE_SEED if args.seed is None else args.seed
         files = studio.write_database(args.out, args.count, seed, args.sigma, force=args.force)
         print(f"wrote the database of {args.count} faces: " + ", ".join(p.name for p in files))
     elif args.command == "gallery":
-        from .paths import data_root
+        from .base.paths import data_root
 
         # the checkout's gallery/ also holds the app's screenshots: its pictures
         # are replaced by name there (they are the project's, in git)
@@ -408,8 +408,8 @@ def run(args: argparse.Namespace) -> int:
             raise StudioError("give the text or --text-file, not both")
         text = args.text
         if args.text_file is not None:
-            from .constants import SPEECH_MAX_CHARS
-            from .io.datafile import read_bytes, read_stream
+            from .base.constants import SPEECH_MAX_CHARS
+            from .base.datafile import read_bytes, read_stream
 
             limit = 4 * SPEECH_MAX_CHARS  # UTF-8: at most 4 bytes a character
             text = (read_stream(sys.stdin.buffer, "standard input", "text", limit) if args.text_file == "-"
@@ -420,8 +420,8 @@ def run(args: argparse.Namespace) -> int:
               + ", ".join(str(p) for p in clip.files))
     elif args.command == "fit-muscles":
         from .animation.fit import fit_action_units, fit_table, presets_document
-        from .io.atomic import write_bytes_atomic
-        from .paths import generic_face_dir
+        from .base.atomic import write_bytes_atomic
+        from .base.paths import generic_face_dir
 
         fits = fit_action_units()
         print(fit_table(fits))

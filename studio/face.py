@@ -16,13 +16,13 @@ import numpy as np
 from PIL import Image
 
 from .calibration.calibrate import CalibrationResult
-from .errors import StudioError
+from .base.errors import StudioError
 from .generic.fapu import FAPU, compute_fapu
-from .io.atomic import atomic_path
-from .io.fdp_file import write_fdp_file
-from .io.mesh_export import write_glb, write_obj, write_ply
-from .io.output import OutputFile, OutputFolder, check_name
-from .render.materials import Appearance
+from .base.atomic import atomic_path
+from .formats.fdp_file import write_fdp_file
+from .formats.mesh_export import write_glb, write_obj, write_ply
+from .base.output import OutputFile, OutputFolder, check_name
+from .generic.appearance import Appearance
 
 if TYPE_CHECKING:
     from .studio import Studio
@@ -152,7 +152,7 @@ class Face:
             The morph targets, in the file's order.
         """
         from .animation.faps import viseme_phonemes
-        from .animation.gltf import blendshape_glb_bytes
+        from .formats.gltf import blendshape_glb_bytes
         target = OutputFile(path, force, suffixes=(".glb",), what="blendshapes output")
         names, fields = self.blendshapes()
         visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
@@ -206,7 +206,7 @@ class Face:
     @cached_property
     def _textured_colors(self) -> np.ndarray:
         """(V, 3) sRGB: the painted colours, the face skin's from the texture."""
-        from .io.mesh_export import TEXTURED_MATERIAL, vertex_colors
+        from .formats.mesh_export import TEXTURED_MATERIAL, vertex_colors
 
         mesh = self.studio.mesh
         colors = vertex_colors(mesh, self.appearance)
@@ -240,8 +240,8 @@ class Face:
         """Write the face's files (:meth:`write_files`) into ``folder`` as a whole.
 
         The folder must be new, empty or an earlier output of the same
-        ``command``, unless ``force``: see :mod:`studio.io.output`. An
-        :class:`~studio.io.output.OutputFolder` already checked is used as it is.
+        ``command``, unless ``force``: see :mod:`studio.base.output`. An
+        :class:`~studio.base.output.OutputFolder` already checked is used as it is.
 
         Returns
         -------

@@ -17,21 +17,21 @@ from PIL import Image
 
 from .calibration.calibrate import Calibrator, check_fdp_array
 from .calibration.rigid import RigidPart, load_rigid_parts
-from .errors import StudioError
+from .base.errors import StudioError
 from .face import FORMATS, Face, check_formats
 from .generators.random import random_fdp_sets
 from .generic.feature_points import FeaturePointSet, load_feature_points
 from .generic.mesh import GenericMesh, load_generic_mesh
-from .io.atomic import atomic_path, write_bytes_atomic
-from .io.output import OutputFolder, clean_stem
-from .io.fdp_file import read_fdp_file
+from .base.atomic import atomic_path, write_bytes_atomic
+from .base.output import OutputFolder, clean_stem
+from .formats.fdp_file import read_fdp_file
 from .population.database import FaceDatabase, build_database, check_count, default_database
 from .population.measures import MeasureSet, load_measures
 from .population.pca import FDPModel, fit_fdp_model
 from .generators.identikit import IdentikitSpace, check_request, solve_identikit
 from .generators.identikit_rules import IdentikitRules, load_identikit_rules
 from .population.sampling import check_seed, check_sigma
-from .render.materials import Appearance
+from .generic.appearance import Appearance
 
 log = logging.getLogger(__name__)
 
@@ -324,7 +324,7 @@ class Studio:
         Face, PhotoResult
         """
         from .photo.image import read_photo
-        from .photo.landmark_file import read_landmarks
+        from .formats.landmark_file import read_landmarks
         from .photo.pipeline import fit_photo
 
         def given(points, photo, file_name, missing):
@@ -409,7 +409,7 @@ class Studio:
         ``landmarks.png`` (the photo with the given and fitted landmarks; with
         a profile photo also ``profile_landmarks.png``) into ``out`` as a
         whole (a new, empty or earlier ``photo`` folder, or ``force``: see
-        :mod:`studio.io.output`)."""
+        :mod:`studio.base.output`)."""
         from .photo.pipeline import fit_document, overlay
 
         formats = check_formats(formats)
@@ -436,7 +436,7 @@ class Studio:
         written too, and always a ``manifest.json``. Arguments are checked
         before anything is written; the run's files appear together when it
         is done, or not at all (``out``: a new, empty or earlier ``random``
-        folder, or ``force``: see :mod:`studio.io.output`).
+        folder, or ``force``: see :mod:`studio.base.output`).
         """
         count = check_count(count, maximum=MAX_RANDOM_COUNT)
         seed, sigma = check_seed(seed), check_sigma(sigma)
@@ -562,7 +562,7 @@ class Studio:
     def viseme_sheet(self, face: Face, size: int = 256) -> Image.Image:
         """Jaw opening steps and the 14 MPEG-4 visemes on one face (lower face close-ups)."""
         from .animation.faps import load_visemes
-        from .io.fap_file import FapTrack
+        from .formats.fap_file import FapTrack
         from .render.pictures import contact_sheet
 
         animator = face.animator
@@ -687,8 +687,8 @@ class Studio:
         """The demonstration FAP stream (``demo_clip.fap``) and the clip it makes
         on a face (``demo_clip.gif``)."""
         from .animation.demo import demo_track
-        from .io.fap_file import write_fap
-        from .io.video import write_gif
+        from .formats.fap_file import write_fap
+        from .formats.video import write_gif
 
         out_dir = Path(out)
         track = demo_track()
@@ -701,7 +701,7 @@ class Studio:
 
 def read_skin_texture(path: str | Path) -> np.ndarray:
     """(S, S, 3) uint8 skin texture from a PNG (square, 64 to 8192 pixels)."""
-    from .io.datafile import read_bytes
+    from .base.datafile import read_bytes
     from .photo.image import MAX_BYTES
 
     data = read_bytes(path, "skin texture", MAX_BYTES)

@@ -6,7 +6,7 @@ rules and data file (TOML) — from a valid seed file mutated by hypothesis:
 bytes flipped, inserted, deleted, the file cut short, numbers swapped for
 extreme ones (NaN, inf, 1e308, -1, huge integers), JSON values replaced by
 random JSON, TOML lines dropped, repeated or re-typed. The oracle: a parser
-either returns or raises :class:`~studio.errors.StudioError` with a one-line,
+either returns or raises :class:`~studio.base.errors.StudioError` with a one-line,
 non-empty message; anything else is a crash.
 
     .venv/bin/python scripts/fuzz.py [--cases 10000] [--target fdp ...]
@@ -29,8 +29,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from studio.errors import StudioError
-from studio.paths import generic_face_dir, rules_dir
+from studio.base.errors import StudioError
+from studio.base.paths import generic_face_dir, rules_dir
 
 EXTREMES = ["nan", "NaN", "inf", "-inf", "1e308", "-1e308", "1e-320", "1e-300", "-1", "0", "-0",
             "99999999999999999999999", "1" * 4001, "1" * 5001, "1e400", "1.5", "true", "null", '""', "[]", "{}",
@@ -169,7 +169,7 @@ def mutated(draw, target: Target) -> bytes:
 
 # --- targets -------------------------------------------------------------------
 def _seed_fdp() -> bytes:
-    from studio.io.fdp_file import fdp_bytes
+    from studio.formats.fdp_file import fdp_bytes
     from studio.studio import Studio
 
     face = Studio().random_faces(1, seed=3)[0]
@@ -178,7 +178,7 @@ def _seed_fdp() -> bytes:
 
 def _seed_fdp_provenance() -> tuple[bytes, ...]:
     """FDP files of each generator whose provenance the studio reads back."""
-    from studio.io.fdp_file import fdp_bytes
+    from studio.formats.fdp_file import fdp_bytes
     from studio.studio import Studio
 
     studio = Studio()
@@ -206,7 +206,7 @@ def _speech_text(path: Path):
 
 
 def _seed_output_marker() -> tuple[bytes, ...]:
-    from studio.io.output import _marker_bytes
+    from studio.base.output import _marker_bytes
 
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "a.ply").write_bytes(b"ply")
@@ -218,7 +218,7 @@ def _seed_output_marker() -> tuple[bytes, ...]:
 def _output_marker(path: Path):
     """A folder holding a (mutated) marker and the files a good marker lists:
     an output folder is either the command's own or refused, never a crash."""
-    from studio.io.output import MARKER, OutputFolder
+    from studio.base.output import MARKER, OutputFolder
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -244,7 +244,7 @@ def _seed_photo_sizes() -> tuple[bytes, ...]:
 
 def _seed_fap() -> bytes:
     from studio.animation.demo import demo_track
-    from studio.io.fap_file import fap_text
+    from studio.formats.fap_file import fap_text
 
     track = demo_track()
     track.values = track.values[:6]
@@ -262,7 +262,7 @@ def _seed_trajectory() -> bytes:
 
 
 def _seed_landmarks() -> tuple[bytes, bytes]:
-    from studio.photo.landmark_file import landmarks_document, pts_text
+    from studio.formats.landmark_file import landmarks_document, pts_text
 
     p = np.random.default_rng(0).uniform(10, 200, (68, 2)).round(2)
     return pts_text(p).encode(), json.dumps(landmarks_document(p)).encode()
@@ -316,7 +316,7 @@ def _rules_targets() -> list[Target]:
     from studio.generic.feature_points import load_feature_points
     from studio.population.measures import load_measures
     from studio.population.proportions import load_proportions
-    from studio.render.materials import load_materials, load_paint
+    from studio.generic.appearance import load_materials, load_paint
     from studio.speech.phonemes import load_phoneme_table
 
     def uncached(fn):
@@ -344,10 +344,10 @@ def targets() -> list[Target]:
     """Every parser target, with its seed files."""
     from studio.animation.trajectory import read_trajectory
     from studio.generic.mesh import load_generic_mesh
-    from studio.io.fap_file import read_fap
-    from studio.io.fdp_file import read_fdp_file
+    from studio.formats.fap_file import read_fap
+    from studio.formats.fdp_file import read_fdp_file
     from studio.photo.image import read_photo
-    from studio.photo.landmark_file import read_landmarks
+    from studio.formats.landmark_file import read_landmarks
     from studio.studio import read_skin_texture
 
     pts, js = _seed_landmarks()

@@ -11,8 +11,8 @@ from PIL import Image
 
 from studio import cli
 from studio.animation.animate import FaceAnimator
-from studio.io.fap_file import FapTrack, write_fap
-from studio.io.fdp_file import write_fdp_file
+from studio.formats.fap_file import FapTrack, write_fap
+from studio.formats.fdp_file import write_fdp_file
 
 
 def run_cli(capsys, *args):
@@ -113,7 +113,7 @@ def test_animate_to_mp4(capsys, tmp_path, face_file, fap_file):
 
 
 def test_mp4_of_an_odd_size(tmp_path):
-    from studio.io.video import write_mp4
+    from studio.formats.video import write_mp4
 
     frames = (np.full((51, 77, 3), k * 40, np.uint8) for k in range(4))
     path = write_mp4(tmp_path / "odd.mp4", frames, 10.0, (77, 51))
@@ -220,8 +220,8 @@ def test_animate_trajectory_with_a_missing_point(capsys, tmp_path, face_file):
 
 
 def test_mp4_encoder_failure_is_one_clear_error(tmp_path):
-    from studio.errors import StudioError
-    from studio.io.video import write_mp4
+    from studio.base.errors import StudioError
+    from studio.formats.video import write_mp4
 
     frames = (np.zeros((32, 32, 3), np.uint8) for _ in range(3))
     with pytest.raises(StudioError, match="ffmpeg could not write bad.mp4"):

@@ -19,8 +19,8 @@ from streamlit.testing.v1 import AppTest
 from studio.app import state
 from studio.app.launch import app_command
 from studio.app.viewer import mesh_payload
-from studio.errors import StudioError
-from studio.io.fdp_file import parse_fdp_bytes
+from studio.base.errors import StudioError
+from studio.formats.fdp_file import parse_fdp_bytes
 
 pytestmark = pytest.mark.render
 TIMEOUT = 180
@@ -211,7 +211,7 @@ def test_photo_face_from_uploaded_bytes(studio, tmp_path):
     buf = io.BytesIO()
     Image.fromarray(r.color).save(buf, format="JPEG", quality=92)
     uv, _ = r.project(face.vertices[studio.mesh.landmarks68])
-    from studio.photo.landmark_file import pts_text
+    from studio.formats.landmark_file import pts_text
 
     made, result = state.photo_face(buf.getvalue(), "me.jpg", pts_text(uv - 0.5).encode(), "me.pts", 0)
     assert made.generator["name"] == "photo" and made.texture is not None and made.name == "me"

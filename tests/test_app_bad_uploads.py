@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from browser_session import browser_missing, open_page
-from studio.io.fdp_file import fdp_document
+from studio.formats.fdp_file import fdp_document
 
 pytestmark = [pytest.mark.browser, pytest.mark.render, pytest.mark.slow]
 browser_missing(skip_module=True)

@@ -106,7 +106,7 @@ def test_photo_page_upload_gives_a_textured_face(context, app_url, tmp_path, stu
         page.get_by_role("button", name="Landmarks (.pts)").click()
     path = tmp_path / "found.pts"
     info.value.save_as(path)
-    from studio.photo.landmark_file import read_landmarks
+    from studio.formats.landmark_file import read_landmarks
 
     assert read_landmarks(path).shape == (68, 2)
 
@@ -124,7 +124,7 @@ def _editor_frame(page):
 def test_photo_page_landmarks_are_dragged_and_refitted(context, app_url, tmp_path, studio):
     from PIL import Image
 
-    from studio.photo.landmark_file import read_landmarks
+    from studio.formats.landmark_file import read_landmarks
 
     face = studio.random_faces(1, seed=13, sigma=2.0)[0]
     r = studio.renderer.render(face.vertices, "front", 600)

@@ -15,10 +15,10 @@ import pytest
 from PIL import Image
 
 from studio import cli
-from studio.errors import DataFileError, StudioError
-from studio.io.datafile import load_json, read_bytes
-from studio.io.fdp_file import fdp_document, parse_fdp_text, write_fdp_file
-from studio.paths import data_root
+from studio.base.errors import DataFileError, StudioError
+from studio.base.datafile import load_json, read_bytes
+from studio.formats.fdp_file import fdp_document, parse_fdp_text, write_fdp_file
+from studio.base.paths import data_root
 
 
 def run_cli(capsys, *args):
@@ -156,7 +156,7 @@ def test_a_surrogate_in_an_fdp_file_fails_before_calibration(capsys, tmp_path, r
     ('{"version": 2, "groups": []}', "'points' must be a list"),
 ])
 def test_landmark_json_errors(tmp_path, body, message):
-    from studio.photo.landmark_file import read_landmarks
+    from studio.formats.landmark_file import read_landmarks
 
     path = tmp_path / "l.json"
     path.write_text(body)
@@ -243,7 +243,7 @@ def test_photo_dimension_check_reads_the_header_only(monkeypatch):
 
 
 def test_demo_fap_still_reads():
-    from studio.io.fap_file import read_fap
+    from studio.formats.fap_file import read_fap
 
     track = read_fap(data_root() / "gallery" / "demo_clip.fap")
     assert len(track) > 10 and np.isfinite(track.values).all()

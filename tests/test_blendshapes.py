@@ -12,8 +12,8 @@ import pytest
 
 from studio.animation.blendshapes import ARKIT_COUNT, arkit_deltas, load_arkit_shapes, parse_arkit_shapes
 from studio.cli import main
-from studio.errors import DataFileError
-from studio.paths import data_root
+from studio.base.errors import DataFileError
+from studio.base.paths import data_root
 
 VALIDATOR = data_root() / "tools" / "gltf_validate.js"
 HAVE_VALIDATOR = shutil.which("node") is not None and (data_root() / "tools" / "node_modules" / "gltf-validator").is_dir()

@@ -10,12 +10,12 @@ from studio.calibration.calibrate import Calibrator
 from studio.calibration.rbf import cardinal_matrix
 from studio.calibration.rigid import kabsch
 from studio.calibration.untangle import flipped_triangles
-from studio.constants import (
+from studio.base.constants import (
     CALIBRATION_FDP_TOLERANCE_MM,
     CLEARANCE_SPREAD,
     RIGID_EDGE_TOLERANCE,
 )
-from studio.errors import StudioError
+from studio.base.errors import StudioError
 from studio.population.database import identity_heads
 
 

@@ -9,8 +9,8 @@ import pytest
 
 from studio.calibration.rigid import kabsch
 from studio.cli import main
-from studio.constants import RIGID_EDGE_TOLERANCE
-from studio.errors import DataFileError, StudioError
+from studio.base.constants import RIGID_EDGE_TOLERANCE
+from studio.base.errors import DataFileError, StudioError
 from studio.generators.caricature import caricature, check_factor, exaggerate_difference, proportion_targets
 from studio.population.measures import load_measures
 from studio.population.proportions import MIN_PROPORTIONS, load_proportions, parse_proportions

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from studio import cli
-from studio.io.fdp_file import read_fdp_file, write_fdp_file
-from studio.io.output import MARKER
+from studio.formats.fdp_file import read_fdp_file, write_fdp_file
+from studio.base.output import MARKER
 
 
 def run_cli(capsys, *args):

@@ -15,7 +15,7 @@ import pytest
 from studio.cli import main
 from studio.crowd.plan import parse_range, plan_crowd
 from studio.crowd.run import run_crowd, verify_crowd
-from studio.errors import StudioError
+from studio.base.errors import StudioError
 
 
 def run_cli(capsys, *args):

@@ -8,7 +8,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from studio.errors import StudioError
+from studio.base.errors import StudioError
 from studio.population.database import build_database, identity_fdps
 from studio.population.sampling import truncated_normal_batch
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from studio.io.mesh_export import GLB_SCALE, write_glb, write_obj, write_ply
+from studio.formats.mesh_export import GLB_SCALE, write_glb, write_obj, write_ply
 
 
 @pytest.fixture(scope="module")

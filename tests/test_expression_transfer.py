@@ -10,7 +10,7 @@ from studio.animation.expression_transfer import (axis_units, check_mix, compose
 from studio.animation.faps import EXPRESSIONS, load_expression_units, load_faps
 from studio.animation.fit import load_action_units
 from studio.cli import main
-from studio.errors import DataFileError, StudioError
+from studio.base.errors import DataFileError, StudioError
 from studio.generic.fapu import compute_fapu
 
 

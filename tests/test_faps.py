@@ -11,8 +11,8 @@ from studio.animation.animate import FaceAnimator
 from studio.animation.checks import CollisionChecker
 from studio.animation.faps import EXPRESSIONS, FapFrame, check_frame, load_faps, load_visemes
 from studio.animation.trajectory import Trajectory, parse_trajectory, read_trajectory, write_trajectory
-from studio.errors import DataFileError, StudioError
-from studio.io.fap_file import FapTrack, fap_text, parse_fap, read_fap, write_fap
+from studio.base.errors import DataFileError, StudioError
+from studio.formats.fap_file import FapTrack, fap_text, parse_fap, read_fap, write_fap
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from studio.errors import DataFileError, StudioError
-from studio.io.fdp_file import FORMAT, read_fdp_file, write_fdp_file
+from studio.base.errors import DataFileError, StudioError
+from studio.formats.fdp_file import FORMAT, read_fdp_file, write_fdp_file
 
 
 def test_round_trip_is_exact_to_the_stored_precision(tmp_path, random_sets, fdps):

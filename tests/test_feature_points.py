@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from studio.constants import FDP_GROUP_SIZES
-from studio.errors import DataFileError, StudioError
+from studio.base.constants import FDP_GROUP_SIZES
+from studio.base.errors import DataFileError, StudioError
 from studio.generic.fapu import compute_fapu
 from studio.generic.feature_points import load_feature_points, standard_fdp_ids
-from studio.paths import generic_face_dir
+from studio.base.paths import generic_face_dir
 
 GOLDEN = Path(__file__).parent / "golden"
 

@@ -39,7 +39,7 @@ def _write(tmp_path, name, data: bytes):
 
 @pytest.mark.parametrize("damage", [lambda d: b"not an archive", lambda d: d[:200], lambda d: d[: len(d) // 2]])
 def test_damaged_mesh_archives_are_rejected(tmp_path, damage):
-    from studio.errors import DataFileError
+    from studio.base.errors import DataFileError
     from studio.generic.mesh import load_generic_mesh
 
     data = damage(TARGETS["mesh_archive"].seeds[0])
@@ -52,7 +52,7 @@ def test_mesh_archive_indices_are_checked(tmp_path):
 
     import numpy as np
 
-    from studio.errors import DataFileError
+    from studio.base.errors import DataFileError
     from studio.generic.mesh import load_generic_mesh
 
     arrays = dict(np.load(io.BytesIO(TARGETS["mesh_archive"].seeds[0])))
@@ -65,8 +65,8 @@ def test_mesh_archive_indices_are_checked(tmp_path):
 
 def test_action_unit_joints_must_be_a_list_of_names(tmp_path):
     from studio.animation.fit import load_action_units
-    from studio.errors import DataFileError
-    from studio.paths import generic_face_dir
+    from studio.base.errors import DataFileError
+    from studio.base.paths import generic_face_dir
 
     text = (generic_face_dir() / "action_units.toml").read_text()
     bad = text.replace('joints = ["upper_lids"]', "joints = 1.5", 1)
@@ -76,8 +76,8 @@ def test_action_unit_joints_must_be_a_list_of_names(tmp_path):
 
 def test_actuator_direction_must_be_numbers(tmp_path):
     from studio.animation.muscles import load_actuators
-    from studio.errors import DataFileError
-    from studio.paths import generic_face_dir
+    from studio.base.errors import DataFileError
+    from studio.base.paths import generic_face_dir
 
     text = (generic_face_dir() / "actuators.toml").read_text()
     for value in ("[{a = 1}, {a = 1}, {a = 1}]", "[1e308, 1e308, 1e308]", "[true, 0, 0]"):
@@ -87,8 +87,8 @@ def test_actuator_direction_must_be_numbers(tmp_path):
 
 
 def test_fap_whole_numbers_beyond_a_c_long_are_rejected(tmp_path):
-    from studio.errors import DataFileError
-    from studio.io.fap_file import read_fap
+    from studio.base.errors import DataFileError
+    from studio.formats.fap_file import read_fap
 
     text = TARGETS["fap"].seeds[0].decode()
     lines = text.splitlines()
@@ -110,8 +110,8 @@ def test_landmarks_far_beyond_any_image_are_rejected(tmp_path, kind):
 
     import numpy as np
 
-    from studio.errors import StudioError
-    from studio.photo.landmark_file import landmarks_document, read_landmarks
+    from studio.base.errors import StudioError
+    from studio.formats.landmark_file import landmarks_document, read_landmarks
 
     p = np.random.default_rng(0).uniform(10, 200, (68, 2)).round(2).tolist()
     # the outer eye corners far away (written by hand: the writers refuse such points)
@@ -127,7 +127,7 @@ def test_landmarks_far_beyond_any_image_are_rejected(tmp_path, kind):
 
 
 def test_mesh_archive_with_an_unknown_compression_method(tmp_path):
-    from studio.errors import DataFileError
+    from studio.base.errors import DataFileError
     from studio.generic.mesh import load_generic_mesh
 
     data = bytearray(TARGETS["mesh_archive"].seeds[0])
@@ -157,8 +157,8 @@ def test_data_file_values_of_the_wrong_kind(tmp_path, file, loader, good, bad, m
     """Crashes the fuzzer found in the data files' loaders: each is now a one-line error."""
     import importlib
 
-    from studio.errors import DataFileError
-    from studio.paths import generic_face_dir
+    from studio.base.errors import DataFileError
+    from studio.base.paths import generic_face_dir
 
     module, name = loader.split(":")
     load = getattr(importlib.import_module(module), name)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from studio.generic.mesh import ARCHIVE_NAME, archive_path, archive_sha256
-from studio.paths import generic_face_dir
+from studio.base.paths import generic_face_dir
 
 
 def test_archive_is_byte_identical_to_the_recorded_source():

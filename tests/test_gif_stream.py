@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from PIL import Image, ImageSequence
 
-from studio.errors import StudioError
-from studio.io.video import write_gif
+from studio.base.errors import StudioError
+from studio.formats.video import write_gif
 
 
 def smooth_frames(count: int, height: int, width: int, seed: int = 7, levels: int = 256):
@@ -101,7 +101,7 @@ _MEMORY_PROBE = textwrap.dedent("""
     import json, sys, tracemalloc
     sys.path.insert(0, sys.argv[1])
     from test_gif_stream import smooth_frames
-    from studio.io.video import write_gif
+    from studio.formats.video import write_gif
 
     def status(key):
         with open("/proc/self/status") as f:

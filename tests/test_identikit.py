@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 
 from studio import cli
-from studio.constants import IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE
-from studio.errors import DataFileError, StudioError
+from studio.base.constants import IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE
+from studio.base.errors import DataFileError, StudioError
 from studio.generators.identikit import IdentikitRequest, IdentikitSpace, check_request, solve_identikit
 from studio.generators.identikit_rules import load_identikit_rules, parse_identikit_rules
-from studio.io.fdp_file import read_fdp_file, write_fdp_file
-from studio.io.mesh_export import vertex_colors
-from studio.paths import rules_dir
+from studio.formats.fdp_file import read_fdp_file, write_fdp_file
+from studio.formats.mesh_export import vertex_colors
+from studio.base.paths import rules_dir
 from studio.population.measures import load_measures
 from studio.population.pca import fit_fdp_model
-from studio.render.materials import Appearance
+from studio.generic.appearance import Appearance
 
 #: The accuracy the identikit promises: a met slider is within this share of its population range.
 ACCURACY = 0.02

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from studio.errors import DataFileError
+from studio.base.errors import DataFileError
 from studio.population.formula import parse_formula
 from studio.population.measures import load_measures
-from studio.paths import rules_dir
+from studio.base.paths import rules_dir
 
 GOLDEN = Path(__file__).parent / "golden"
 

@@ -8,9 +8,9 @@ import pytest
 from studio.animation.muscles import linear_field, load_actuators, load_muscles, parse_muscles, sphincter_field
 from studio.animation.rig import FaceRig
 from studio.animation.skin import SkinSheet
-from studio.errors import DataFileError, StudioError
-from studio.io.datafile import load_versioned_toml
-from studio.paths import generic_face_dir
+from studio.base.errors import DataFileError, StudioError
+from studio.base.datafile import load_versioned_toml
+from studio.base.paths import generic_face_dir
 
 REQUIRED = ["zygomatic_major", "zygomatic_minor", "levator_labii_superioris", "levator_labii_alaeque_nasi",
             "depressor_anguli_oris", "depressor_labii_inferioris", "mentalis", "risorius", "buccinator",

@@ -1,4 +1,4 @@
-"""The output rule (studio/io/output.py): no command deletes, replaces or
+"""The output rule (studio/base/output.py): no command deletes, replaces or
 writes outside what it was given, whatever ``--out`` points at."""
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 
 from studio import cli
-from studio.io.atomic import TEMP_PREFIX
-from studio.io.fdp_file import write_fdp_file
-from studio.io.output import MARKER, OutputFile, OutputFolder, check_name
-from studio.errors import StudioError
-from studio.paths import data_root
+from studio.base.atomic import TEMP_PREFIX
+from studio.formats.fdp_file import write_fdp_file
+from studio.base.output import MARKER, OutputFile, OutputFolder, check_name
+from studio.base.errors import StudioError
+from studio.base.paths import data_root
 
 DEMO_FAP = data_root() / "gallery" / "demo_clip.fap"
 
@@ -203,7 +203,7 @@ def test_identikit_name_is_a_file_name_not_a_path(capsys, tmp_path, monkeypatch)
 
 def test_failed_run_leaves_nothing_not_even_parents(capsys, tmp_path, face_file, monkeypatch):
     import studio.face as face_module
-    import studio.io.mesh_export as mesh_export
+    import studio.formats.mesh_export as mesh_export
 
     def failing(path, *a, **k):
         Path(path).write_bytes(b"half")
@@ -223,7 +223,7 @@ def test_failed_run_leaves_nothing_not_even_parents(capsys, tmp_path, face_file,
 def test_a_killed_runs_temporaries_are_removed_by_the_next(tmp_path):
     """kill -9 leaves a staging folder: the next run in that folder removes it
     (a live process's are left alone)."""
-    script = ("import os, sys; from studio.io.output import OutputFolder\n"
+    script = ("import os, sys; from studio.base.output import OutputFolder\n"
               "t = OutputFolder(sys.argv[1], 'random')\n"
               "with t.writing() as stage:\n"
               "    (stage / 'half').write_text('x'); os.kill(os.getpid(), 9)\n")

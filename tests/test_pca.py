@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from studio.errors import DataFileError, StudioError
+from studio.base.errors import DataFileError, StudioError
 from studio.population.pca import FDPModel, fit_fdp_model
 
 

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from studio.errors import StudioError
+from studio.base.errors import StudioError
 from studio.photo.fit import JAW, FitView, LandmarkModel, fit_landmarks, fit_views
 from studio.photo.image import read_photo
-from studio.photo.landmark_file import landmarks_document, pts_text, read_landmarks
+from studio.formats.landmark_file import landmarks_document, pts_text, read_landmarks
 from studio.photo.synthetic import similarity_aligned, synthetic_face, synthetic_front_and_profile
 
 FACE_GROUPS = ("2", "3", "4", "5", "8", "9")

@@ -11,8 +11,8 @@ import pytest
 from PIL import Image
 
 from studio.cli import main
-from studio.io.fdp_file import read_fdp_file
-from studio.photo.landmark_file import pts_text
+from studio.formats.fdp_file import read_fdp_file
+from studio.formats.landmark_file import pts_text
 
 pytestmark = pytest.mark.render
 
@@ -197,7 +197,7 @@ def rendered_profile(studio, rendered, tmp_path_factory):
     path = folder / "side.png"
     Image.fromarray(r.color).save(path)
     from studio.photo.fit import JAW, contour_matches
-    from studio.photo.landmark_file import landmarks_document
+    from studio.formats.landmark_file import landmarks_document
 
     model = studio.landmark_model
     points = face.vertices[studio.mesh.landmarks68]

@@ -19,11 +19,11 @@ import pytest
 from PIL import Image
 
 from studio.cli import main
-from studio.errors import StudioError
-from studio.io.fdp_file import read_fdp_file
+from studio.base.errors import StudioError
+from studio.formats.fdp_file import read_fdp_file
 from studio.photo import detect
 from studio.photo.image import Photo
-from studio.photo.landmark_file import pts_text
+from studio.formats.landmark_file import pts_text
 from studio.photo.pipeline import NME_REFUSE, NME_WARN, check_plausible, fit_photo, turn_deg
 from studio.photo.synthetic import rotation_yaw_pitch, synthetic_face
 

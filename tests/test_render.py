@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from studio.errors import StudioError
+from studio.base.errors import StudioError
 from studio.render.renderer import BACKGROUND, VIEWS, render_face
 
 pytestmark = pytest.mark.render
@@ -85,7 +85,7 @@ def test_bad_vertices(mesh):
 
 def test_painted_brows_and_mouth(mesh, fdps):
     """Brows darken the skin along 4.1-4.3-4.5; the mouth darkens with depth; eyes keep their paint."""
-    from studio.render.painting import vertex_colors
+    from studio.generic.painting import vertex_colors
 
     colors = vertex_colors(mesh, fdps)
     points = fdps.positions(mesh.vertices)
@@ -106,9 +106,9 @@ def test_painted_brows_and_mouth(mesh, fdps):
 
 
 def test_paint_settings_are_checked(tmp_path):
-    from studio.errors import DataFileError
-    from studio.paths import generic_face_dir
-    from studio.render.materials import load_paint
+    from studio.base.errors import DataFileError
+    from studio.base.paths import generic_face_dir
+    from studio.generic.appearance import load_paint
 
     text = (generic_face_dir() / "materials.toml").read_text()
     bad = tmp_path / "m.toml"

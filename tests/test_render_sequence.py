@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from studio.errors import StudioError
+from studio.base.errors import StudioError
 from studio.render.renderer import default_renderer
 
 #: Grey levels a sequence frame may differ from the still (draft) render of

@@ -9,7 +9,7 @@ import os
 import numpy as np
 import pytest
 
-from studio.errors import DataFileError, StudioError
+from studio.base.errors import DataFileError, StudioError
 from studio.speech.phonemes import IGNORED, PAUSE, TRANSPARENT, load_phoneme_table, parse_phoneme_table
 
 HAVE_ESPEAK = ctypes.util.find_library("espeak-ng") is not None

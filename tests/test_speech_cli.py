@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from studio.cli import main
-from studio.io.fap_file import read_fap
+from studio.formats.fap_file import read_fap
 
 from test_speech import needs_espeak
 
@@ -128,7 +128,7 @@ def test_ten_thousand_characters_stream_to_an_mp4(studio, tmp_path, face_file, m
     """A 10,000-character text (about 11 minutes of speech) becomes an MP4 frame
     by frame: the rig state of a frame is solved only just before it is encoded,
     every frame passes through the progress bar, and the streams keep time."""
-    import studio.io.video as video
+    import studio.formats.video as video
     from studio.animation.faps import FapAnimator
     from studio.speech.clip import write_speech
 

@@ -11,8 +11,8 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import StudioError
-from ..io.fap_file import FapTrack
+from ..base.errors import StudioError
+from ..formats.fap_file import FapTrack
 from .faps import FapAnimator, FapFrame, check_frame, expression_number, viseme_number
 from .rig import FaceRig, RigState
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import TONGUE_JAW_OPEN, TONGUE_OUT_FADE_MM, TONGUE_OUT_PAST_LIPS_MM
-from ..errors import DataFileError
-from ..io.datafile import load_versioned_toml, named_tables
-from ..paths import generic_face_dir
+from ..base.constants import TONGUE_JAW_OPEN, TONGUE_OUT_FADE_MM, TONGUE_OUT_PAST_LIPS_MM
+from ..base.errors import DataFileError
+from ..base.datafile import load_versioned_toml, named_tables
+from ..base.paths import generic_face_dir
 
 FILE_NAME = "arkit_blendshapes.toml"
 ARKIT_COUNT = 52
@@ -86,8 +86,8 @@ def arkit_deltas(expression_names: tuple[str, ...], expression_deltas: np.ndarra
 
 def tongue_out(animator) -> np.ndarray:
     """(V, 3) ``tongueOut`` offsets (mm): the tongue tip thrust forward until it
-    is :data:`~studio.constants.TONGUE_OUT_PAST_LIPS_MM` in front of the lips,
-    the jaw dropped by :data:`~studio.constants.TONGUE_JAW_OPEN` to let it pass.
+    is :data:`~studio.base.constants.TONGUE_OUT_PAST_LIPS_MM` in front of the lips,
+    the jaw dropped by :data:`~studio.base.constants.TONGUE_JAW_OPEN` to let it pass.
 
     The rig's actuators are linear, so the thrust actuator is scaled past its
     speech range (which keeps the tip behind the teeth) to reach out.

@@ -18,8 +18,8 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import lsq_linear
 
-from ..constants import BOUNDED_KKT_TOLERANCE, BOUNDED_MAX_ROUNDS
-from ..errors import StudioError
+from ..base.constants import BOUNDED_KKT_TOLERANCE, BOUNDED_MAX_ROUNDS
+from ..base.errors import StudioError
 
 MAX_ROUNDS = BOUNDED_MAX_ROUNDS
 KKT_TOLERANCE = BOUNDED_KKT_TOLERANCE

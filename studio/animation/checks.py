@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from ..render.materials import sphere_centre
+from ..generic.appearance import sphere_centre
 from .rig import SIDES, FaceRig
 
 #: Allowed overlap, mm (the ICT lips touch at rest).

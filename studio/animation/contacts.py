@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from ..render.materials import sphere_centre
+from ..generic.appearance import sphere_centre
 
 #: How far from an eyeball's surface skin is checked (mm).
 EYE_SHELL_MM = 6.0

@@ -26,8 +26,8 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from ..constants import EXPRESSION_MAX_WEIGHT, TRANSFER_GLOBAL_WEIGHT, TRANSFER_SPREAD_MM
-from ..errors import DataFileError, StudioError
+from ..base.constants import EXPRESSION_MAX_WEIGHT, TRANSFER_GLOBAL_WEIGHT, TRANSFER_SPREAD_MM
+from ..base.errors import DataFileError, StudioError
 from ..generic.fapu import FAPU
 from .faps import DIRECTIONS, EXPRESSIONS, FAPDef, load_expression_units
 

@@ -17,10 +17,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..constants import FAP_LIMIT_AU, FAP_LIMIT_UNITS
-from ..errors import DataFileError, StudioError
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.constants import FAP_LIMIT_AU, FAP_LIMIT_UNITS
+from ..base.errors import DataFileError, StudioError
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 from .bounded import bounded_lstsq
 from .rig import FaceRig, RigState, rotate_weighted
 

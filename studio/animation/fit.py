@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import lsq_linear, minimize
 
-from ..errors import DataFileError
+from ..base.errors import DataFileError
 from ..generic.mesh import load_generic_mesh
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 from .rig import FaceRig, RigState
 
 UNITS_FILE = "action_units.toml"

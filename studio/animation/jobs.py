@@ -8,10 +8,10 @@ from pathlib import Path
 
 from PIL import Image
 
-from ..errors import StudioError
-from ..io.atomic import remove_tree
-from ..io.fap_file import read_fap
-from ..io.output import OutputFile, OutputFolder
+from ..base.errors import StudioError
+from ..base.atomic import remove_tree
+from ..formats.fap_file import read_fap
+from ..base.output import OutputFile, OutputFolder
 from .faps import check_track
 
 MESH_SUFFIXES = (".obj", ".glb", ".ply")
@@ -58,7 +58,7 @@ def _write_pose(studio, face, vertices, targets: tuple[OutputFile, ...], view: s
         if suffix == ".png":
             Image.fromarray(face.render_vertices(vertices, view, size)).save(temporaries[0], format="PNG")
         elif suffix == ".obj":
-            from ..io.mesh_export import write_obj
+            from ..formats.mesh_export import write_obj
 
             # the OBJ names its .mtl: both are made under their own names in a
             # scratch folder, then moved to the checked targets
@@ -69,7 +69,7 @@ def _write_pose(studio, face, vertices, targets: tuple[OutputFile, ...], view: s
             os.replace(scratch / out.name, temporaries[0])
             os.replace(scratch / out.with_suffix(".mtl").name, temporaries[1])
         else:
-            from ..io.mesh_export import write_glb, write_ply
+            from ..formats.mesh_export import write_glb, write_ply
 
             {".glb": write_glb, ".ply": write_ply}[suffix](temporaries[0], vertices, studio.mesh, face.appearance)
     return out
@@ -85,7 +85,7 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
     a bad frame anywhere fails the job at once, with no output. ``antialias``
     renders frames with 4x multisampling (about half the speed). ``out``
     with a suffix is a new file (or ``force``), without one a frames folder
-    (see :mod:`studio.io.output`).
+    (see :mod:`studio.base.output`).
     """
     from ..render.renderer import VIEWS
 
@@ -115,7 +115,7 @@ def write_animation(studio, face_path, fap_path, out, view: str = "front", size:
     states = animator.states(track, warn) if fap_path is not None else animator.trajectory_states(trajectory)
     with target.writing() as tmp:
         if suffix == ".glb":
-            from .gltf import write_animated_glb
+            from ..formats.gltf import write_animated_glb
 
             write_animated_glb(tmp, animator, states, fps, face.appearance)
         else:
@@ -148,7 +148,7 @@ def write_clip_frames(out, face, states, fps: float, view: str, size: int, progr
 
 
 def _render_clip(out, face, poses, fps, view, size, audio_path, bar, antialias) -> Path:
-    from ..io.video import write_clip
+    from ..formats.video import write_clip
 
     if antialias:
         frames = (face.render_vertices(v, view, size, antialias=True) for v in poses)
@@ -198,10 +198,10 @@ def write_expression_mix(studio, face_path, items, out, method: str = "displacem
     before anything is written; the folder appears whole or not at all
     (a new, empty or earlier ``expression-mix`` folder, or ``force``).
     """
-    from ..animation.expression_transfer import parse_mix
+    from .expression_transfer import parse_mix
     from ..face import check_formats
-    from ..io.atomic import atomic_path
-    from ..io.mesh_export import write_glb, write_obj, write_ply
+    from ..base.atomic import atomic_path
+    from ..formats.mesh_export import write_glb, write_obj, write_ply
 
     weights = parse_mix(items)
     if method not in ("displacement", "muscles"):

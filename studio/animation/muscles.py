@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..base.errors import DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 
 FILE_NAME = "muscles.toml"
 ACTUATORS_FILE = "actuators.toml"

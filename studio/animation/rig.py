@@ -29,12 +29,12 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..calibration.rigid import kabsch
-from ..constants import BONE_MARGIN_MM, NORMAL_SMOOTHING_SWEEPS, RIDGE_REFERENCE_MM
-from ..errors import StudioError
+from ..base.constants import BONE_MARGIN_MM, NORMAL_SMOOTHING_SWEEPS, RIDGE_REFERENCE_MM
+from ..base.errors import StudioError
 from ..generic.fapu import FAPU, compute_fapu
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from ..render.materials import sphere_centre
+from ..generic.appearance import sphere_centre
 from .contacts import Contacts
 from .muscles import (Muscle, inflation_field, linear_field, load_actuators, load_muscles, shift_field,
                       sphincter_field)

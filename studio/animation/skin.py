@@ -20,8 +20,8 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
-from ..constants import SKIN_DATA_WEIGHT
-from ..errors import CalibrationError
+from ..base.constants import SKIN_DATA_WEIGHT
+from ..base.errors import CalibrationError
 
 
 def edges_of(triangles: np.ndarray) -> np.ndarray:

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError, StudioError
+from ..base.errors import DataFileError, StudioError
 from ..generic.fapu import compute_fapu
-from ..io.datafile import load_json, read_text
-from ..io.fap_file import MAX_FPS, MAX_FRAMES, MIN_FPS
+from ..base.datafile import load_json, read_text
+from ..formats.fap_file import MAX_FPS, MAX_FRAMES, MIN_FPS
 from .bounded import bounded_lstsq
 from .faps import POINT_RIDGE, FapAnimator, _fdp_basis
 from .rig import RigState
@@ -116,7 +116,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
 
 def write_trajectory(path: str | Path, trajectory: Trajectory) -> Path:
     """Write a trajectory file."""
-    from ..io.atomic import write_bytes_atomic
+    from ..base.atomic import write_bytes_atomic
 
     doc = {"format": FORMAT, "format_version": 1, "units": "mm", "fps": trajectory.fps,
            "points": list(trajectory.points), "neutral": np.round(trajectory.neutral, 4).tolist(),

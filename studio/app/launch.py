@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..errors import StudioError
+from ..base.errors import StudioError
 
 MAIN = Path(__file__).with_name("main.py")
 #: How long the server may take to stop after SIGTERM before it is killed.

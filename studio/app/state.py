@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import streamlit as st
 
 from ..face import Face
-from ..io.fdp_file import fdp_bytes, parse_fdp_bytes
-from ..io.mesh_export import glb_bytes, obj_files, ply_bytes
-from ..render.materials import Appearance
+from ..formats.fdp_file import fdp_bytes, parse_fdp_bytes
+from ..formats.mesh_export import glb_bytes, obj_files, ply_bytes
+from ..generic.appearance import Appearance
 from ..studio import Studio
 
 #: the session key of the face the Export page writes

@@ -21,8 +21,8 @@ from functools import cached_property, partial
 
 import numpy as np
 
-from ..constants import CLEARANCE_RELAX_ROUNDS, N_FDP
-from ..errors import StudioError
+from ..base.constants import CLEARANCE_RELAX_ROUNDS, N_FDP
+from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from .clearance import Clearance

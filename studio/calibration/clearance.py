@@ -49,7 +49,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..constants import (
+from ..base.constants import (
     CLEARANCE_BAND_MM,
     CLEARANCE_CONTACT_MM,
     CLEARANCE_DONE_MM,

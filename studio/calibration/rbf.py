@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 
-from ..constants import RBF_SOFT_SHAPE_MM, RBF_STIFF_SHAPE_MM, RBF_STIFF_SMOOTHING
-from ..errors import CalibrationError
+from ..base.constants import RBF_SOFT_SHAPE_MM, RBF_STIFF_SHAPE_MM, RBF_STIFF_SMOOTHING
+from ..base.errors import CalibrationError
 
 
 def cardinal_matrix(centres: np.ndarray, points: np.ndarray, shape_mm: float,

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CalibrationError, DataFileError
+from ..base.errors import CalibrationError, DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 
 FILE_NAME = "parts.toml"
 

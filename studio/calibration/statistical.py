@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import CALIBRATION_ITERATIONS, CALIBRATION_NOISE_MM, LOW_QUALITY_WEIGHT
-from ..errors import CalibrationError, StudioError
+from ..base.constants import CALIBRATION_ITERATIONS, CALIBRATION_NOISE_MM, LOW_QUALITY_WEIGHT
+from ..base.errors import CalibrationError, StudioError
 from ..generic.feature_points import FeaturePointSet
 from ..generic.mesh import GenericMesh
 from .rigid import kabsch

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..constants import RELAX_ITERATIONS, RELAX_SIGMA_MM, UNTANGLE_RADII_MM
+from ..base.constants import RELAX_ITERATIONS, RELAX_SIGMA_MM, UNTANGLE_RADII_MM
 
 
 def triangle_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:

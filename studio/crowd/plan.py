@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import CROWD_DISTANCE_EDGE, CROWD_MAX_TRIES_PER_FACE, CROWD_PLAN_BATCH
-from ..errors import StudioError
+from ..base.constants import CROWD_DISTANCE_EDGE, CROWD_MAX_TRIES_PER_FACE, CROWD_PLAN_BATCH
+from ..base.errors import StudioError
 from ..population.sampling import check_seed, check_sigma, truncated_normal_batch
 
 BATCH = CROWD_PLAN_BATCH

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import CROWD_SHARD_SIZE
-from ..errors import StudioError
-from ..io.atomic import TEMP_PREFIX, write_bytes_atomic
+from ..base.constants import CROWD_SHARD_SIZE
+from ..base.errors import StudioError
+from ..base.atomic import TEMP_PREFIX, write_bytes_atomic
 from .plan import CrowdPlan, plan_crowd
 from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path, worker_studio
 
@@ -107,7 +107,7 @@ def _check_folder(out: Path, request: dict | None, force: bool = False) -> None:
 
 
 def _remove_leftovers(out: Path) -> int:
-    """Temporary files of a killed run (:data:`~studio.io.atomic.TEMP_PREFIX`;
+    """Temporary files of a killed run (:data:`~studio.base.atomic.TEMP_PREFIX`;
     called under the crowd's lock, so no live run of this crowd writes them)."""
     gone = 0
     for path in out.rglob(f"{TEMP_PREFIX}*"):
@@ -309,7 +309,7 @@ def combine_manifest(out: str | Path, shards: int) -> Path:
     order (written atomically, one part in memory at a time)."""
     import pyarrow.parquet as pq
 
-    from ..io.atomic import atomic_path
+    from ..base.atomic import atomic_path
 
     out = Path(out)
     final = out / "manifest.parquet"

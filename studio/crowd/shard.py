@@ -92,9 +92,9 @@ def make_shard(job: ShardJob) -> int:
     from PIL import Image
 
     from ..calibration.rigid import rigid_consistent
-    from ..io.atomic import write_bytes_atomic
-    from ..io.fdp_file import fdp_bytes
-    from ..io.mesh_export import glb_bytes
+    from ..base.atomic import write_bytes_atomic
+    from ..formats.fdp_file import fdp_bytes
+    from ..formats.mesh_export import glb_bytes
 
     studio = worker_studio()
     model = studio.model

@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration.rigid import kabsch
-from ..constants import (CARICATURE_ITERATIONS, CARICATURE_MAX_FACTOR, CARICATURE_OTHERS_WEIGHT,
+from ..base.constants import (CARICATURE_ITERATIONS, CARICATURE_MAX_FACTOR, CARICATURE_OTHERS_WEIGHT,
                          CARICATURE_SD_PER_MODE, CARICATURE_STEP_MM)
-from ..errors import StudioError
+from ..base.errors import StudioError
 from ..population.proportions import ProportionStats
 
 MODES = ("difference", "proportions")

@@ -22,9 +22,9 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..calibration.rigid import RigidPart, rigid_consistent
-from ..constants import (IDENTIKIT_FD_STEP, IDENTIKIT_FTOL, IDENTIKIT_MAX_ITERATIONS, IDENTIKIT_MAX_MAHALANOBIS,
+from ..base.constants import (IDENTIKIT_FD_STEP, IDENTIKIT_FTOL, IDENTIKIT_MAX_ITERATIONS, IDENTIKIT_MAX_MAHALANOBIS,
                          IDENTIKIT_SLIDER_TOLERANCE, IDENTIKIT_SOFT_WEIGHT, IDENTIKIT_Z_LIMIT)
-from ..errors import StudioError
+from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet
 from ..population.database import FaceDatabase
 from ..population.measures import MeasureSet

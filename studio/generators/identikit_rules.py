@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..base.errors import DataFileError
 from ..generic.feature_points import load_feature_points
-from ..io.datafile import load_versioned_toml, require
-from ..paths import rules_dir
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import rules_dir
 from ..population.formula import Formula, parse_formula
 from ..population.measures import MeasureSet, load_measures
 
@@ -124,7 +124,7 @@ def _swatch(options, name: str, what: str) -> Swatch:
     for s in options:
         if s.name == name:
             return s
-    from ..errors import StudioError
+    from ..base.errors import StudioError
 
     raise StudioError(f"unknown {what} {name!r}; choose from {', '.join(s.name for s in options)}")
 

@@ -13,8 +13,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..constants import AU_RADIANS, FAPU_DIVISOR
-from ..errors import StudioError
+from ..base.constants import AU_RADIANS, FAPU_DIVISOR
+from ..base.errors import StudioError
 from .feature_points import FeaturePointSet, load_feature_points
 
 _DEFINITIONS = {

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..constants import FDP_GROUP_SIZES, N_FDP
-from ..errors import DataFileError
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.constants import FDP_GROUP_SIZES, N_FDP
+from ..base.errors import DataFileError
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 
 FILE_NAME = "feature_points.toml"
 _ID = re.compile(r"^(\d{1,2})\.(\d{1,2})$")

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import MM_PER_CM
-from ..errors import DataFileError
-from ..paths import generic_face_dir
+from ..base.constants import MM_PER_CM
+from ..base.errors import DataFileError
+from ..base.paths import generic_face_dir
 
 #: File name of the vendored archive inside ``generic_face/``.
 ARCHIVE_NAME = "ict_face_model_light.npz"

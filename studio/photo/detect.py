@@ -21,7 +21,7 @@ OpenCV did so (SIGABRT) on a photo side of 32,768 pixels. With
 ``isolated=True`` (as ``face-studio photo`` and the app detect) a backend runs
 in one long-lived worker process of its own, started on first use and again
 after a crash: an abort there ends the worker, not the server, and comes back
-as a one-line :class:`~studio.errors.StudioError`. The worker also keeps the
+as a one-line :class:`~studio.base.errors.StudioError`. The worker also keeps the
 backends' C++ log lines (glog/absl ``W0000 ...``, TensorFlow Lite's ``INFO:``)
 off the terminal, and returns the very landmarks in-process detection gives.
 """
@@ -46,7 +46,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import StudioError
+from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
 

@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..constants import PHOTO_ENCODER_RIDGE, PHOTO_ENCODER_SEED, PHOTO_ENCODER_VARIANCE, PHOTO_ENCODER_VIEWS
-from ..errors import StudioError
+from ..base.constants import PHOTO_ENCODER_RIDGE, PHOTO_ENCODER_SEED, PHOTO_ENCODER_VARIANCE, PHOTO_ENCODER_VIEWS
+from ..base.errors import StudioError
 
 if TYPE_CHECKING:
     from .fit import LandmarkModel

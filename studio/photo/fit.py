@@ -28,11 +28,11 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from ..constants import (PHOTO_CONTOUR_BELOW_CHIN_MM, PHOTO_CONTOUR_NORMALS_EVERY, PHOTO_CONTOUR_RAY_DEG,
+from ..base.constants import (PHOTO_CONTOUR_BELOW_CHIN_MM, PHOTO_CONTOUR_NORMALS_EVERY, PHOTO_CONTOUR_RAY_DEG,
                          PHOTO_CONTOUR_WEIGHT, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS,
                          PHOTO_IDENTITY_LIMIT, PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE,
                          PHOTO_MIN_VISIBLE)
-from ..errors import StudioError
+from ..base.errors import StudioError
 from ..generic.mesh import GenericMesh
 
 JAW = tuple(k for k in range(17) if k != 8)  #: sliding contour landmarks (the chin stays fixed)

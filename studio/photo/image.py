@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from ..constants import PHOTO_MAX_MEGAPIXELS
-from ..errors import StudioError
-from ..io.datafile import read_bytes
+from ..base.constants import PHOTO_MAX_MEGAPIXELS
+from ..base.errors import StudioError
+from ..base.datafile import read_bytes
 
 #: Longest side of a photo, pixels. OpenCV and MediaPipe abort the process
 #: (SIGABRT, no message) on a side of 32,768 or more; no camera makes 16k.

@@ -8,9 +8,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import DataFileError
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.errors import DataFileError
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 
 MEDIAPIPE_FILE = "landmarks_mediapipe.toml"
 N_DENSE = 478  #: MediaPipe Face Mesh points with the refined irises

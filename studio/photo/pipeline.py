@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ..errors import StudioError
+from ..base.errors import StudioError
 from .detect import DetectedFace, detect_faces
 from .fit import FitView, LandmarkModel, PhotoFit, fit_views
 from .image import Photo
-from .landmark_file import check_landmarks
+from ..formats.landmark_file import check_landmarks
 
 FORMAT = "face-studio-photo-fit"
 FORMAT_VERSION = 1

@@ -20,11 +20,11 @@ from PIL import Image, ImageDraw
 from scipy.ndimage import binary_dilation, distance_transform_edt, map_coordinates, maximum_filter
 from scipy.spatial import cKDTree
 
-from ..constants import (PHOTO_TEXTURE_DEPTH_TOLERANCE_MM, PHOTO_TEXTURE_FACING_FULL, PHOTO_TEXTURE_FACING_MIN,
+from ..base.constants import (PHOTO_TEXTURE_DEPTH_TOLERANCE_MM, PHOTO_TEXTURE_FACING_FULL, PHOTO_TEXTURE_FACING_MIN,
                          PHOTO_TEXTURE_FOREHEAD_START, PHOTO_TEXTURE_SIZE, PHOTO_TEXTURE_SKIN_HUE,
                          PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO)
 from ..calibration.untangle import triangle_normals
-from ..errors import StudioError
+from ..base.errors import StudioError
 from ..generic.mesh import GenericMesh
 from .fit import PhotoFit
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rigid import load_rigid_parts, place_rigid_parts
-from ..constants import DATABASE_SEED, DATABASE_SIGMA, DATABASE_SIZE, SUMMARY_PERCENTILES
-from ..errors import StudioError
+from ..base.constants import DATABASE_SEED, DATABASE_SIGMA, DATABASE_SIZE, SUMMARY_PERCENTILES
+from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from .measures import MeasureSet, load_measures
@@ -138,7 +138,7 @@ class FaceDatabase:
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
-        from ..io.atomic import atomic_path
+        from ..base.atomic import atomic_path
         from ..render.plots import measure_distributions
 
         out = Path(out_dir)

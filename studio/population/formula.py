@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..base.errors import DataFileError
 
 _POINT_FUNCS = {"mid"}
 _PAIR_FUNCS = {"dist", "dx", "dy", "dz"}

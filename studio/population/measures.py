@@ -8,10 +8,10 @@ from functools import lru_cache
 from pathlib import Path
 
 
-from ..errors import DataFileError
+from ..base.errors import DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
-from ..io.datafile import load_versioned_toml, named_tables, require
-from ..paths import rules_dir
+from ..base.datafile import load_versioned_toml, named_tables, require
+from ..base.paths import rules_dir
 from .formula import Formula, FormulaTable, parse_formula
 
 FILE_NAME = "measures.toml"

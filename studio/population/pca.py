@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rigid import kabsch
-from ..constants import PCA_EXPLAINED_VARIANCE
-from ..errors import DataFileError, StudioError
+from ..base.constants import PCA_EXPLAINED_VARIANCE
+from ..base.errors import DataFileError, StudioError
 from .sampling import check_sigma, truncated_normal
 
 MODEL_FORMAT = "face-studio-fdp-model"
@@ -150,7 +150,7 @@ class FDPModel:
 
     def save(self, path: str | Path) -> Path:
         """Save as a versioned ``.npz`` model file."""
-        from ..io.atomic import atomic_path
+        from ..base.atomic import atomic_path
 
         path = Path(path)
         meta = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "units": "mm",

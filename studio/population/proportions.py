@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError, StudioError
+from ..base.errors import DataFileError, StudioError
 from ..generic.feature_points import load_feature_points
-from ..io.datafile import load_versioned_toml, named_tables, require
-from ..paths import rules_dir
+from ..base.datafile import load_versioned_toml, named_tables, require
+from ..base.paths import rules_dir
 from .formula import Formula, FormulaTable, parse_formula
 from .measures import MeasureSet, load_measures
 

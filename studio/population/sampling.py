@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from ..errors import StudioError
+from ..base.errors import StudioError
 
 
 def check_sigma(sigma: float) -> float:

@@ -18,11 +18,11 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import StudioError
+from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from .materials import MaterialStyle, linear_to_srgb, load_materials, srgb_to_linear
-from .painting import vertex_colors
+from ..generic.appearance import MaterialStyle, linear_to_srgb, load_materials, srgb_to_linear
+from ..generic.painting import vertex_colors
 from .sequence import perspective
 
 log = logging.getLogger(__name__)

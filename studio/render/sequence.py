@@ -26,7 +26,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from ..errors import StudioError
+from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
 

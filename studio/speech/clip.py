@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import StudioError
-from ..io.atomic import remove_tree
-from ..io.output import OutputFile
+from ..base.errors import StudioError
+from ..base.atomic import remove_tree
+from ..base.output import OutputFile
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".wav", ".fap", ".glb")
 #: Longest speech a clip may hold, s: an hour of 30 fps video is about 45
@@ -143,11 +143,11 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
             if suffix == ".wav":
                 write_wav(tmp, speech.audio, speech.sample_rate)
             elif suffix == ".fap":
-                from ..io.fap_file import write_fap
+                from ..formats.fap_file import write_fap
 
                 write_fap(tmp, track)
             elif suffix == ".glb":
-                from ..animation.gltf import write_animated_glb
+                from ..formats.gltf import write_animated_glb
 
                 write_animated_glb(tmp, animator, states, fps, face.appearance)
             else:

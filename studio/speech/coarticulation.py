@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import (COARTICULATION_BLOCK_FRAMES, COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH,
+from ..base.constants import (COARTICULATION_BLOCK_FRAMES, COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH,
                          COARTICULATION_REACH_SCALES)
 from .phonemes import IGNORED, TRANSPARENT, PhonemeTable
 

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from ..errors import DataFileError
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.errors import DataFileError
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 
 FILE_NAME = "phonemes.toml"
 #: What :meth:`PhonemeTable.viseme` gives for silence and for a sound that takes its neighbours' shape.

@@ -23,8 +23,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..constants import SPEECH_MAX_CHARS, SPEECH_MAX_RATE_WPM, SPEECH_MIN_RATE_WPM
-from ..errors import StudioError
+from ..base.constants import SPEECH_MAX_CHARS, SPEECH_MAX_RATE_WPM, SPEECH_MIN_RATE_WPM
+from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
 

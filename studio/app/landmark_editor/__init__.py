@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ...errors import StudioError
+from ...base.errors import StudioError
 from ..components import component
 
 FRONTEND = Path(__file__).parent / "frontend"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import StudioError
+from ...base.errors import StudioError
 from ..components import component
 
 FRONTEND = Path(__file__).parent / "frontend"

@@ -21,7 +21,7 @@ class PageSpec:
         """Run the page; a user's bad input becomes a message on it, never a traceback."""
         import streamlit as st
 
-        from ...errors import StudioError
+        from ...base.errors import StudioError
 
         try:
             self.run()

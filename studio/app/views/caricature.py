@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import streamlit as st
 
-from ...constants import CARICATURE_MAX_FACTOR
+from ...base.constants import CARICATURE_MAX_FACTOR
 from .. import state
 from ..widgets import PREVIEW_ANTIALIAS, PREVIEW_SIZE
 

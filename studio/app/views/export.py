@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from ...errors import StudioError
+from ...base.errors import StudioError
 from ...face import check_name
 from .. import state
 from ..widgets import face_preview

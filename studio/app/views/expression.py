@@ -12,7 +12,7 @@ import numpy as np
 import streamlit as st
 
 from ...animation.faps import EXPRESSIONS
-from ...io.mesh_export import glb_bytes
+from ...formats.mesh_export import glb_bytes
 from .. import state
 from ..widgets import PREVIEW_ANTIALIAS, PREVIEW_SIZE
 

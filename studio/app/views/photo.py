@@ -10,8 +10,8 @@ import io
 
 import streamlit as st
 
-from ...errors import StudioError
-from ...photo.landmark_file import pts_text
+from ...base.errors import StudioError
+from ...formats.landmark_file import pts_text
 from ...photo.pipeline import overlay
 from .. import state
 from ..landmark_editor import edited_landmarks, landmark_editor

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import PHOTO_MIN_VISIBLE
-from ..errors import DataFileError, StudioError
-from ..io.datafile import load_json, read_text, text_from_bytes
+from ..base.constants import PHOTO_MIN_VISIBLE
+from ..base.errors import DataFileError, StudioError
+from ..base.datafile import load_json, read_text, text_from_bytes
 
 FORMAT = "face-studio-landmarks"
 FORMAT_VERSION = 1

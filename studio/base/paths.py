@@ -22,7 +22,7 @@ def data_root() -> Path:
     env = os.environ.get("FACE_STUDIO_HOME")
     if env:
         candidates.append(Path(env))
-    candidates.append(Path(__file__).resolve().parent.parent)
+    candidates.append(Path(__file__).resolve().parents[2])
     candidates.append(Path(sys.prefix) / "share" / "face-studio")
     for root in candidates:
         if (root / "generic_face").is_dir() and (root / "rules").is_dir():

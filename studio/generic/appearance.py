@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
-from ..io.datafile import load_versioned_toml, require
-from ..paths import generic_face_dir
+from ..base.errors import DataFileError
+from ..base.datafile import load_versioned_toml, require
+from ..base.paths import generic_face_dir
 
 FILE_NAME = "materials.toml"
 

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from ..errors import DataFileError
+from .errors import DataFileError
 
 #: The only data-file format version this release understands.
 SUPPORTED_FORMAT_VERSION = 1

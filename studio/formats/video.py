@@ -17,8 +17,8 @@ from typing import Iterable, Iterator
 import numpy as np
 from PIL import Image
 
-from ..errors import StudioError
-from .atomic import atomic_path
+from ..base.errors import StudioError
+from ..base.atomic import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 #: libx264's speed preset: "veryfast" takes about half the encoding time of
@@ -270,7 +270,7 @@ class _GifStream:
 
 def write_frames(folder: str | Path, frames: Iterable[np.ndarray]) -> Path:
     """PNG frames ``frame_00000.png`` ... into an existing folder (a command
-    stages it: see :mod:`studio.io.output`)."""
+    stages it: see :mod:`studio.base.output`)."""
     folder = Path(folder)
     for k, frame in enumerate(frames):
         Image.fromarray(frame).save(folder / f"frame_{k:05d}.png")

@@ -21,7 +21,7 @@ The rule, for every command that writes files:
   (:func:`check_name`).
 
 Everything is checked when the target is made (before slow work), staged
-under temporary names (:data:`~studio.io.atomic.TEMP_PREFIX`) and renamed
+under temporary names (:data:`~studio.base.atomic.TEMP_PREFIX`) and renamed
 into place only when the whole job succeeded, so a failed or killed run
 leaves nothing behind but temporaries, which the next run in that folder
 removes.
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from ..errors import StudioError
+from .errors import StudioError
 from .atomic import TEMP_PREFIX, remove_stale_temporaries, remove_tree, temporary_sibling, write_bytes_atomic
 
 #: The marker file of an output folder (hidden: ``ls`` shows the outputs only).

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from ..render.materials import Appearance, load_materials, srgb_to_linear
-from ..render.painting import SKIN_MATERIALS
-from .atomic import write_bytes_atomic
+from ..generic.appearance import Appearance, load_materials, srgb_to_linear
+from ..generic.painting import SKIN_MATERIALS
+from ..base.atomic import write_bytes_atomic
 
 #: glTF's unit is the metre.
 GLB_SCALE = 1e-3
@@ -121,7 +121,7 @@ def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None =
 def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np.ndarray:
     """(V, 3) sRGB colour per vertex: materials, painted eyes, brows and mouth."""
     from ..generic.feature_points import load_feature_points
-    from ..render.painting import vertex_colors as painted
+    from ..generic.painting import vertex_colors as painted
 
     a = appearance or Appearance()
     # painted on the generic face, so one look's colours serve every face (a crowd's thousands)

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..generic.feature_points import FeaturePointSet
-from ..generic.mesh import GenericMesh
-from .materials import BrowStyle, CavityStyle, load_materials, load_paint, painted_eyes
+from .feature_points import FeaturePointSet
+from .mesh import GenericMesh
+from .appearance import BrowStyle, CavityStyle, load_materials, load_paint, painted_eyes
 
 #: Brow polylines (subject's left, right): inner corner, uppermost point, outer corner.
 BROWS = (("4.1", "4.3", "4.5"), ("4.2", "4.4", "4.6"))

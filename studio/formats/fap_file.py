@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
-from .atomic import write_bytes_atomic
-from .datafile import read_text
+from ..base.errors import DataFileError
+from ..base.atomic import write_bytes_atomic
+from ..base.datafile import read_text
 
 N_FAPS = 68
 #: Frame rates outside this range are not animation (and below one frame a

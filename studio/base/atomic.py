@@ -5,7 +5,7 @@ renamed into place; a failure removes the temporary. Every temporary name
 starts with :data:`TEMP_PREFIX` and carries the writing process's id, so a
 later run can recognise (and remove) what a killed one left behind. What a
 *command* may write where, and how a folder is staged and committed, is
-:mod:`studio.io.output`.
+:mod:`studio.base.output`.
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ def atomic_path(final: str | Path) -> Iterator[str]:
 def write_bytes_atomic(final: str | Path, data: bytes) -> Path:
     """Write bytes to ``final`` atomically (replacing a file of that name:
     a serializer's contract; commands check their targets first, see
-    :mod:`studio.io.output`)."""
+    :mod:`studio.base.output`)."""
     with atomic_path(final) as tmp:
         Path(tmp).write_bytes(data)
     return Path(final)

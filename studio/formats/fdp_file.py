@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..base.errors import DataFileError
 from ..generic.fapu import FAPU, compute_fapu
 from ..generic.feature_points import load_feature_points
-from ..render.materials import Appearance
-from .atomic import write_bytes_atomic
-from .datafile import load_json, read_text, text_from_bytes
+from ..generic.appearance import Appearance
+from ..base.atomic import write_bytes_atomic
+from ..base.datafile import load_json, read_text, text_from_bytes
 
 FORMAT = "face-studio-fdp"
 FORMAT_VERSION = 1

@@ -18,10 +18,10 @@ from typing import Iterable
 
 import numpy as np
 
-from ..io.atomic import write_bytes_atomic
-from ..io.mesh_export import GLB_SCALE, TEXTURED_MATERIAL, png_bytes, vertex_colors
-from ..render.materials import load_materials, srgb_to_linear
-from .rig import RigState
+from ..base.atomic import write_bytes_atomic
+from .mesh_export import GLB_SCALE, TEXTURED_MATERIAL, png_bytes, vertex_colors
+from ..generic.appearance import load_materials, srgb_to_linear
+from ..animation.rig import RigState
 
 JAW_SAMPLES = (0.15, 0.3, 0.45, 0.6)  # rad
 LID_SAMPLES = (-0.5, 0.5, 1.0)  # closure

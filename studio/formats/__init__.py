@@ -1,0 +1,1 @@
+"""Every file format the studio reads or writes, one module per kind."""

@@ -1,1 +1,0 @@
-"""Reading and writing the studio's files: data tables, FDP files, meshes."""
