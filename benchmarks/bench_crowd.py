@@ -33,7 +33,7 @@ MIN_DISTANCE = 3.0
 
 
 def main() -> None:
-    from studio.crowd.run import run_crowd, verify_crowd
+    from studio.jobs.crowd import run_crowd, verify_crowd
     from studio.studio import Studio
 
     ap = argparse.ArgumentParser()

@@ -68,8 +68,10 @@ def main() -> None:
         t = time.perf_counter()
         face.blendshapes()
         t_shapes.append(time.perf_counter() - t)
+        from studio.jobs.blendshapes import BlendshapesRequest, run as write_blendshapes
+
         t = time.perf_counter()
-        path, _ = face.write_blendshapes(folder / f"db{i}.glb")
+        path = write_blendshapes(studio, BlendshapesRequest(face, folder / f"db{i}.glb")).path
         t_glb.append(time.perf_counter() - t)
         nbytes.append(path.stat().st_size)
         if i < 5:

@@ -136,7 +136,7 @@ def latency(studio, space, rng, changes: int, drag: bool) -> list[tuple]:
         times.append(t_done - t)
         solving.append(t_solved - t)
         calibrating.append(t_done - t_solved)
-        unmet += bool(face.generator["unmet"])
+        unmet += bool(face.provenance.unmet)
         folded += face.calibration.folds_left > 0
     median, p90 = float(np.median(times)), float(np.percentile(times, 90))
     how = "drag" if drag else "jump"

@@ -51,7 +51,7 @@ def main() -> None:
     args = ap.parse_args()
     from studio.photo.detect import detect_faces
     from studio.photo.image import read_photo
-    from studio.photo.pipeline import NME_POINTS, fit_from_estimate
+    from studio.generators.photo import NME_POINTS, fit_from_estimate
     from studio.photo.synthetic import similarity_aligned, synthetic_face
     from studio.studio import Studio
 

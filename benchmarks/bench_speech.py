@@ -64,7 +64,7 @@ def _frames_and_samples(path: Path, size: int) -> tuple[int, int]:
 
 def main() -> None:
     from studio.animation.faps import FapFrame, load_visemes
-    from studio.speech.clip import write_speech
+    from studio.jobs.speak import write_speech
     from studio.speech.coarticulation import mouth_track, segments, viseme_weights
     from studio.speech.phonemes import load_phoneme_table
     from studio.speech.track import SpeechStyle, speech_track
@@ -75,7 +75,9 @@ def main() -> None:
     studio = Studio()
     folder = Path(tempfile.mkdtemp())
     face = studio.random_faces(1, seed=4, sigma=2.0)[0]
-    face.save(folder, ("fdp",))
+    from studio.formats.face_files import write_face_files
+
+    write_face_files(face, folder, ("fdp",))
     face_file = folder / f"{face.name}.fdp.json"
     an, fdps, table, visemes = face.animator, studio.feature_points, load_phoneme_table(), load_visemes()
     fps = 30.0

@@ -101,8 +101,8 @@ def main() -> None:
     for k, (i, w, e) in enumerate(zip(indices, weights, errors)):
         text += f"\n[[point]]\nindex = {k}\nmediapipe = {i}\nweights = {w}\nerror = {e:.4f}\n"
     if args.write:
-        from studio.io.atomic import write_bytes_atomic
-        from studio.paths import generic_face_dir
+        from studio.base.atomic import write_bytes_atomic
+        from studio.base.paths import generic_face_dir
 
         path = write_bytes_atomic(generic_face_dir() / "landmarks_mediapipe.toml", text.encode())
         print(f"wrote {path}")

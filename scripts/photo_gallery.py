@@ -37,7 +37,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "gallery")
     args = ap.parse_args()
-    from studio.photo.pipeline import overlay
+    from studio.generators.photo import overlay
     from studio.render.pictures import contact_sheet
     from studio.studio import Studio
 

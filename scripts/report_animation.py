@@ -12,7 +12,7 @@ import numpy as np
 from studio.animation.animate import FaceAnimator
 from studio.animation.checks import CollisionChecker
 from studio.animation.faps import EXPRESSIONS
-from studio.io.fap_file import FapTrack
+from studio.formats.fap_file import FapTrack
 from studio.studio import Studio
 
 #: The stream of the FAPU test: jaw, lip corners, eyelids, inner brows, cheeks.

@@ -175,7 +175,7 @@ def normalise(doc) -> None:
     1 / MUSCLE_HEADROOM of its range (the fits do not change: the ridge is
     charged per millimetre, not per unit contraction). Refit the presets after."""
     from studio.animation.faps import load_au_presets
-    from studio.constants import MUSCLE_HEADROOM
+    from studio.base.constants import MUSCLE_HEADROOM
 
     use: dict[str, float] = {}
     for contractions, _ in load_au_presets().values():

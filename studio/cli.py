@@ -1,16 +1,19 @@
-"""``face-studio``: the command line. A thin layer over :class:`studio.studio.Studio`."""
+"""``face-studio``: the command line. It parses arguments, calls a job
+(:mod:`studio.jobs`) and prints what the job did; nothing else."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
-from pathlib import Path
 
 from . import __version__
 from .base.errors import StudioError
 
 EXIT_USAGE = 2
+FACE_FORMATS_TEXT = "fdp,obj,glb,ply,png"
+FORCE_HELP = ("write into a non-empty folder that is not this command's earlier output, or replace an "
+              "existing file (files of the same names are replaced; nothing else is touched)")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -20,11 +23,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+# --- argument types ---------------------------------------------------------
 def _formats(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
-def _positive_int(text: str) -> int:
+def _whole(text: str) -> int:
     try:
         return int(text)
     except ValueError:
@@ -45,184 +49,39 @@ def _setting(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-FORCE_HELP = ("write into a non-empty folder that is not this command's earlier output, or replace an "
-              "existing file (files of the same names are replaced; nothing else is touched)")
-
-
-def _force(p: argparse.ArgumentParser) -> None:
+# --- options shared by several commands (defined once) ---------------------------
+def _out(p, help: str = "output folder", required: bool = True, **kwargs) -> None:
+    p.add_argument("--out", required=required, help=help, **kwargs)
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="face-studio", description="Procedural, animatable 3D human faces.")
-    parser.add_argument("--version", action="version", version=f"face-studio {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def _face_formats(p, default: str = FACE_FORMATS_TEXT, help: str | None = None) -> None:
+    p.add_argument("--formats", type=_formats, default=_formats(default),
+                   help=help or f"comma-separated: {FACE_FORMATS_TEXT} (default all)")
 
-    p = sub.add_parser("random", help="random faces within ±k SD of the population")
-    p.add_argument("--count", type=_positive_int, default=1, help="number of faces (default 1)")
-    p.add_argument("--seed", type=_positive_int, default=0, help="seed; face i depends on (seed, i) only")
+
+def _size(p, help: str = "render size in pixels (default 512)") -> None:
+    p.add_argument("--size", type=_whole, default=512, help=help)
+
+
+def _view(p, help: str = "front, three_quarter or profile") -> None:
+    p.add_argument("--view", default="front", help=help)
+
+
+def _face(p, help: str = "an FDP file (.fdp.json) from any generator") -> None:
+    p.add_argument("face", help=help)
+
+
+def _name(p, default: str | None, help: str) -> None:
+    p.add_argument("--name", default=default, help=help)
+
+
+def _seed_sigma(p, seed_default=0, seed_help="seed (default 0)") -> None:
+    p.add_argument("--seed", type=_whole, default=seed_default, help=seed_help)
     p.add_argument("--sigma", type=_number, default=3.0, help="truncation per PCA component, in SD (default 3)")
-    p.add_argument("--out", required=True, help="output folder")
-    _force(p)
-    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
-                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
-    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
-
-    p = sub.add_parser("crowd", help="thousands to millions of distinct random faces on Dask, resumable")
-    p.add_argument("--count", type=_positive_int, required=True, help="number of faces")
-    p.add_argument("--out", required=True, help="crowd folder (run again with the same arguments to resume)")
-    _force(p)
-    p.add_argument("--seed", type=_positive_int, default=0, help="seed (default 0)")
-    p.add_argument("--sigma", type=_number, default=3.0, help="truncation per PCA component, in SD (default 3)")
-    p.add_argument("--min-distance", type=_number, default=0.0,
-                   help="least Mahalanobis distance between two faces, SD units (default 0: any)")
-    p.add_argument("--range", dest="ranges", action="append", default=[], metavar="MEASURE=LOW:HIGH",
-                   help="keep faces whose identikit measure lies in a range, in its unit "
-                        "(e.g. nose_length=45:55); repeat for more")
-    p.add_argument("--formats", type=_formats, default="fdp,glb,png",
-                   help="per face, comma-separated: fdp (always), glb, png (a 128² thumbnail); default all")
-    p.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
-    p.add_argument("--workers", type=_positive_int, help="local worker processes (default: one per core)")
-    p.add_argument("--shard-size", type=_positive_int, default=100, help="faces per task (default 100)")
-
-    p = sub.add_parser("identikit", help="a face from slider values and shape choices")
-    p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
-                   help="a slider (nose_length=70%% of the population's range, or nose_length=52mm), "
-                        "a shape (face_shape=oval, chin_shape=square) or a look (skin_tone=tan, "
-                        "eye_color=green, eyebrow_thickness=1.5); repeat for more")
-    p.add_argument("--list", action="store_true", help="list the sliders, shapes and looks, then stop")
-    p.add_argument("--out", help="output folder")
-    _force(p)
-    p.add_argument("--name", default="identikit", help="file name stem (default identikit)")
-    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
-                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
-    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
-
-    p = sub.add_parser("photo", help="a face from one photo (landmarks detected or given)")
-    p.add_argument("image", help="the photo (JPEG, PNG, ...)")
-    p.add_argument("--out", required=True, help="output folder")
-    _force(p)
-    p.add_argument("--landmarks", help="68-point landmarks (.pts or .json) instead of detecting them")
-    p.add_argument("--face", type=_positive_int, default=None,
-                   help="which detected face, 0 = the largest and most frontal (default)")
-    p.add_argument("--profile", metavar="IMG2",
-                   help="a second photo of the same person, profile or three-quarter view, to pin the depth")
-    p.add_argument("--profile-landmarks", metavar="FILE",
-                   help="the profile's 68 landmarks (.pts, or .json with null for points not seen) "
-                        "instead of detecting them")
-    p.add_argument("--detector", default="mediapipe", help="landmark detector (default mediapipe)")
-    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
-                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
-    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
-
-    p = sub.add_parser("app", help="serve the studio app (Streamlit) in the browser")
-    p.add_argument("--port", type=_positive_int, default=8501, help="TCP port (default 8501)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
-    p.add_argument("--browser", action="store_true", help="open a browser tab")
-
-    p = sub.add_parser("caricature", help="a caricature (factor > 1) or anti-caricature (< 1) of a face")
-    p.add_argument("face", help="the face: an FDP file (.fdp.json)")
-    p.add_argument("--factor", type=_number,
-                   help="exaggeration: 1 the face itself, 1.5 a caricature, 0.5 halfway to the mean face (0..4)")
-    p.add_argument("--top", type=_positive_int, default=None,
-                   help="exaggerate only the face's TOP most distinctive proportions")
-    p.add_argument("--proportions", type=_formats, default=None,
-                   help="exaggerate these proportions (comma-separated names; --list shows them)")
-    p.add_argument("--list", action="store_true", help="list the face's proportions (z-scores) and stop")
-    p.add_argument("--out", help="output folder")
-    _force(p)
-    p.add_argument("--name", default=None, help="file name stem (default: the face's, + _caricature)")
-    p.add_argument("--formats", type=_formats, default="fdp,obj,glb,ply,png",
-                   help="comma-separated: fdp,obj,glb,ply,png (default all)")
-    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels (default 512)")
-
-    p = sub.add_parser("expression-mix", help="a face showing a weighted mix of the six basic expressions")
-    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
-    p.add_argument("weights", nargs="+", metavar="NAME=WEIGHT",
-                   help="joy, sadness, anger, fear, disgust or surprise = 0..1 (1: full intensity), e.g. joy=0.6")
-    p.add_argument("--out", required=True, help="output folder")
-    _force(p)
-    p.add_argument("--method", default="displacement", choices=("displacement", "muscles"),
-                   help="the mesh written: ICT scans transferred as displacements (default) or the muscle rig")
-    p.add_argument("--formats", type=_formats, default=("png", "glb"),
-                   help="comma list of png (neutral | displacement | muscles), obj, glb, ply (default png,glb)")
-    p.add_argument("--size", type=_positive_int, default=512, help="picture size per view (default 512)")
-
-    p = sub.add_parser("blendshapes", help="export a face with its 52 ARKit blendshapes and 14 visemes (GLB)")
-    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
-    p.add_argument("--out", required=True, help="output .glb (glTF 2.0, morph targets named as ARKit / viseme_NN)")
-    _force(p)
-
-    p = sub.add_parser("calibrate", help="calibrate the generic face to an FDP file")
-    p.add_argument("fdp_file", help="an FDP file (.fdp.json)")
-    p.add_argument("--out", required=True, help="output folder")
-    _force(p)
-    p.add_argument("--formats", type=_formats, default="obj,glb,ply,png", help="comma-separated output formats")
-    p.add_argument("--size", type=_positive_int, default=512, help="render size in pixels")
-
-    p = sub.add_parser("database", help="build the facial database and its statistics")
-    p.add_argument("--count", type=_positive_int, default=500, help="faces (default 500)")
-    p.add_argument("--seed", type=_positive_int, default=None, help="seed (default: the studio's)")
-    p.add_argument("--sigma", type=_number, default=3.0, help="per-mode truncation in SD (default 3)")
-    p.add_argument("--out", required=True, help="output folder")
-    _force(p)
-
-    p = sub.add_parser("gallery", help="regenerate the gallery pictures")
-    p.add_argument("--out", default=None, help="output folder (default: the checkout's gallery/)")
-    _force(p)
-
-    for command, helptext, what, what_help, level, level_type, default, level_help in (
-            ("expression", "render a face with one of the six basic expressions", "name",
-             "joy, sadness, anger, fear, disgust or surprise", "--intensity", _number, 63,
-             "MPEG-4 intensity 0..63 (default 63)"),
-            ("viseme", "render a face saying one of the 14 MPEG-4 visemes", "viseme",
-             "1..14, or one of its phonemes in generic_face/visemes.toml (p, A:, tS, ...)", "--amount", _number, 1.0,
-             "fraction of the full mouth shape, 0..1 (default 1)")):
-        p = sub.add_parser(command, help=helptext)
-        p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
-        p.add_argument(what, help=what_help)
-        p.add_argument(level, type=level_type, default=default, help=level_help)
-        p.add_argument("--out", required=True, help="output PNG, or .obj/.glb/.ply for the mesh")
-        _force(p)
-        p.add_argument("--view", default="front", help="front, three_quarter or profile (PNG only)")
-        p.add_argument("--size", type=_positive_int, default=512, help="image size in pixels")
-
-    p = sub.add_parser("animate", help="animate a face from a .fap stream")
-    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--fap", help="an MPEG-4 .fap file")
-    src.add_argument("--trajectory", help="a feature-point trajectory file (.json, see the README)")
-    p.add_argument("--out", required=True, help="clip.mp4, clip.gif, clip.glb (animated glTF), or a folder for PNG frames")
-    _force(p)
-    p.add_argument("--view", default="front", help="front, three_quarter or profile")
-    p.add_argument("--size", type=_positive_int, default=512, help="frame size in pixels (default 512)")
-    p.add_argument("--antialias", action="store_true",
-                   help="4x multisampled frames: smoother edges, about half the speed")
-
-    p = sub.add_parser("speak", help="a face saying a text: video with sound, FAP track, animated GLB")
-    p.add_argument("face", help="an FDP file (.fdp.json) from any generator")
-    p.add_argument("text", nargs="?", help="what to say (UTF-8); or --text-file")
-    p.add_argument("--text-file", help="read the text from a UTF-8 file ('-': standard input)")
-    p.add_argument("--out", action="append", required=True,
-                   help="clip.mp4 (H.264 + AAC), clip.gif, speech.wav, track.fap or clip.glb; repeat for several")
-    _force(p)
-    p.add_argument("--voice", default="en-us", help="espeak-ng voice: a language code (en-us, de, fr, ...)")
-    p.add_argument("--rate", type=_number, default=175, help="words per minute (default 175)")
-    p.add_argument("--expression", default=None, help="held while speaking, name:intensity 0..63 (e.g. joy:30)")
-    p.add_argument("--fps", type=_number, default=30, help="frames per second (default 30)")
-    p.add_argument("--size", type=_positive_int, default=512, help="frame size in pixels (default 512)")
-    p.add_argument("--view", default="front", help="front, three_quarter or profile")
-    p.add_argument("--seed", type=_positive_int, default=0, help="blinks and head motion (default 0)")
-    p.add_argument("--list-voices", action="store_true", help="list espeak-ng's voices and stop")
-
-    p = sub.add_parser("fit-muscles", help="fit the muscles to the ICT action-unit scans and print the table")
-    p.add_argument("--write", action="store_true", help="also rewrite generic_face/au_presets.toml")
-
-    sub.add_parser("info", help="data provenance, model size and the generic face's FAPUs")
-    return parser
 
 
+# --- the commands: each collects its request, calls its job, prints the result --------
 def _progress_bar(total: int, label: str):
     """A tqdm bar on stderr (terminals only), opened when the first face is done."""
     from tqdm import tqdm
@@ -241,211 +100,397 @@ def _progress_bar(total: int, label: str):
     return update
 
 
+def _bar(desc: str, unit: str):
+    from tqdm import tqdm
+
+    return lambda total: tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None)
+
+
 def _warn(message: str) -> None:
     print(f"face-studio: warning: {message}", file=sys.stderr)
 
 
-def _progress_bar_units(total: int, desc: str, unit: str):
-    from tqdm import tqdm
+def _studio():
+    from .studio import Studio
 
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None)
+    return Studio()
 
 
-def _progress_bar_frames(total: int):
-    return _progress_bar_units(total, "frames", "frame")
+def cmd_random(args) -> int:
+    from .jobs import random
+
+    request = random.RandomRequest(args.out, args.count, args.seed, args.sigma, args.formats, args.size, args.force)
+    result = random.run(_studio(), request, progress=_progress_bar(args.count, "random faces"))
+    print(f"wrote {len(result.faces)} face(s) to {result.out}"
+          + (f"; contact sheet {result.contact_sheet}" if result.contact_sheet else ""))
+    return 0
+
+
+def cmd_crowd(args) -> int:
+    from .generators.crowd import parse_range
+    from .jobs import crowd
+
+    request = crowd.CrowdRequest(args.out, args.count, args.seed, args.sigma, args.min_distance,
+                                 tuple(parse_range(r) for r in args.ranges), args.formats, args.scheduler,
+                                 args.workers, args.shard_size, args.force)
+    result = crowd.run(_studio(), request, progress=_bar("faces", "face"))
+    print(f"crowd of {result.count} faces in {result.out}: {result.made_shards} shard(s) made, "
+          f"{result.skipped_shards} already done; closest pair {result.closest_pair:.2f} SD; "
+          f"manifest {result.manifest}")
+    return 0
+
+
+def cmd_identikit(args) -> int:
+    from .jobs import identikit
+
+    studio = _studio()
+    if args.list:
+        print(studio.identikit_table())
+        return 0
+    if not args.out:
+        raise StudioError("identikit needs --out (or --list)")
+    request = identikit.IdentikitRequest(args.out, tuple(args.settings), args.name, args.formats, args.size,
+                                         args.force)
+    result = identikit.run(studio, request)
+    p = result.face.provenance
+    for miss in p.unmet:
+        _warn(f"not met: {miss.request}: wanted {miss.wanted}, got {miss.got}")
+    print(f"identikit face ({p.source}): {p.requests - len(p.unmet)} of {p.requests} requests met, Mahalanobis "
+          f"distance {result.face.mahalanobis:.2f}; wrote {len(result.files)} files to {args.out}")
+    return 0
+
+
+def cmd_photo(args) -> int:
+    from .jobs import photo
+
+    request = photo.PhotoRequest(args.image, args.out, args.landmarks, args.face, args.profile,
+                                 args.profile_landmarks, args.detector, args.formats, args.size, args.force)
+    result = photo.run(_studio(), request)
+    p = result.face.provenance
+    for doubt in p.fit_warnings:
+        _warn(doubt)
+    also = "" if p.profile is None else (f"; profile from {p.profile.landmarks} landmarks at yaw "
+                                         f"{p.profile.yaw_pitch_roll_deg[0]:.0f} deg")
+    print(f"photo face from {p.landmarks} landmarks: reprojection error {p.nme:.3f} of the eye "
+          f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in p.yaw_pitch_roll_deg)} deg{also}; "
+          f"wrote {len(result.files)} files to {args.out}")
+    return 0
+
+
+def cmd_app(args) -> int:
+    from .app.launch import app_command, run_app
+
+    app_command(args.port, args.host)  # validate before starting anything
+    print(f"face-studio app: http://{args.host}:{args.port}/ (Ctrl+C stops it)")
+    return run_app(args.port, args.host, args.browser)
+
+
+def cmd_caricature(args) -> int:
+    import numpy as np
+
+    from .jobs import caricature
+
+    studio = _studio()
+    if args.list:
+        for name, z, label in caricature.proportion_table(studio, args.face):
+            print(f"{name:32s} {z:+6.2f} SD   {label}")
+        return 0
+    if not args.out or args.factor is None:
+        raise StudioError("--factor and --out are required (or --list)")
+    request = caricature.CaricatureRequest(args.face, args.out, args.factor, args.top, args.proportions, args.name,
+                                           args.formats, args.size, args.force)
+    result = caricature.run(studio, request)
+    made, c = result.face, result.caricature
+    print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
+          f"{c.distinctiveness:.2f} SD, Mahalanobis {result.source.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
+          f"{made.calibration.folds_left} flipped triangles, skin inside the eyes or teeth "
+          f"{made.calibration.penetration_mm:.2f} mm; wrote {len(result.files)} files to {args.out}")
+    return 0
+
+
+def cmd_expression_mix(args) -> int:
+    from .jobs import expression_mix
+
+    request = expression_mix.ExpressionMixRequest(args.face, tuple(args.weights), args.out, args.method,
+                                                  args.formats, args.size, args.force)
+    result = expression_mix.run(_studio(), request)
+    mix = ", ".join(f"{k} {w:g}" for k, w in result.weights.items())
+    print(f"{args.method} mix ({mix}) of {args.face}: wrote {len(result.files)} files to {args.out}")
+    return 0
+
+
+def cmd_blendshapes(args) -> int:
+    from .jobs import blendshapes
+
+    result = blendshapes.run(_studio(), blendshapes.BlendshapesRequest(args.face, args.out, args.force))
+    print(f"wrote {result.path}: {len(result.names)} morph targets ({result.arkit} ARKit, "
+          f"{result.visemes} visemes){', textured' if result.face.texture is not None else ''}")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from .jobs import calibrate
+
+    result = calibrate.run(_studio(), calibrate.CalibrateRequest(args.face, args.out, args.formats, args.size,
+                                                                 args.force))
+    cal = result.face.calibration
+    print(f"calibrated {args.face}: max feature-point error {cal.max_error_mm:.4f} mm, "
+          f"Mahalanobis distance {result.face.mahalanobis:.2f}; wrote {len(result.files)} files to {args.out}")
+    return 0
+
+
+def cmd_database(args) -> int:
+    from .base.constants import DATABASE_SEED
+    from .jobs import database
+
+    seed = DATABASE_SEED if args.seed is None else args.seed
+    result = database.run(database.DatabaseRequest(args.out, args.count, seed, args.sigma, args.force))
+    print(f"wrote the database of {result.count} faces: " + ", ".join(p.name for p in result.files))
+    return 0
+
+
+def cmd_gallery(args) -> int:
+    from pathlib import Path
+
+    from .base.paths import data_root
+    from .jobs import gallery
+
+    # the checkout's gallery/ also holds the app's screenshots: its pictures
+    # are replaced by name there (they are the project's, in git)
+    out = Path(args.out) if args.out else data_root() / "gallery"
+    files = gallery.run(_studio(), gallery.GalleryRequest(out, force=args.force or not args.out))
+    print("wrote " + ", ".join(str(p) for p in files))
+    return 0
+
+
+def cmd_expression(args) -> int:
+    from .jobs import pose
+
+    request = pose.ExpressionRequest(args.face, args.name, args.out, args.intensity, args.view, args.size, args.force)
+    print(f"wrote {pose.run(_studio(), request)}")
+    return 0
+
+
+def cmd_viseme(args) -> int:
+    from .jobs import pose
+
+    request = pose.VisemeRequest(args.face, args.viseme, args.out, args.amount, args.view, args.size, args.force)
+    print(f"wrote {pose.run(_studio(), request)}")
+    return 0
+
+
+def cmd_animate(args) -> int:
+    from .jobs import animate
+
+    request = animate.AnimateRequest(args.face, args.out, args.fap, args.trajectory, args.view, args.size,
+                                     args.antialias, args.force)
+    result = animate.run(_studio(), request, progress=_bar("frames", "frame"), warn=_warn)
+    print(f"wrote {result.path} ({result.frames} frames)")
+    return 0
+
+
+def cmd_speak(args) -> int:
+    if args.list_voices:
+        from .speech.tts import voices
+
+        for v in voices():
+            print(f"{(v.languages or ('',))[0]:16s} {v.identifier:28s} {v.name}")
+        return 0
+    from .jobs import speak
+
+    if (args.text is None) == (args.text_file is None):
+        raise StudioError("give the text or --text-file, not both")
+    text = args.text
+    if args.text_file is not None:
+        from .base.constants import SPEECH_MAX_CHARS
+        from .base.datafile import read_bytes, read_stream
+
+        limit = 4 * SPEECH_MAX_CHARS  # UTF-8: at most 4 bytes a character
+        text = (read_stream(sys.stdin.buffer, "standard input", "text", limit) if args.text_file == "-"
+                else read_bytes(args.text_file, "text file", limit))
+    request = speak.SpeakRequest(args.face, text, tuple(args.out), args.voice, args.rate, args.expression, args.fps,
+                                 args.size, args.view, args.seed, args.force)
+    clip = speak.run(_studio(), request, progress=_bar("frames", "frame"))
+    print(f"{clip.duration:.2f} s of speech, {clip.phonemes} phonemes, {clip.frames} frames; wrote "
+          + ", ".join(str(p) for p in clip.files))
+    return 0
+
+
+def cmd_fit_muscles(args) -> int:
+    from .jobs import fit_muscles
+
+    result = fit_muscles.run(_studio(), write=args.write)
+    print(result.table)
+    if result.written is not None:
+        print(f"wrote {result.written}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from .jobs.info import info_lines
+
+    print("\n".join(info_lines(_studio())))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="face-studio", description="Procedural, animatable 3D human faces.")
+    parser.add_argument("--version", action="version", version=f"face-studio {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def command(name: str, func, help: str):
+        p = sub.add_parser(name, help=help)
+        p.set_defaults(func=func)
+        return p
+
+    p = command("random", cmd_random, "random faces within ±k SD of the population")
+    p.add_argument("--count", type=_whole, default=1, help="number of faces (default 1)")
+    _seed_sigma(p, seed_help="seed; face i depends on (seed, i) only")
+    _out(p)
+    _face_formats(p)
+    _size(p)
+
+    p = command("crowd", cmd_crowd, "thousands to millions of distinct random faces on Dask, resumable")
+    p.add_argument("--count", type=_whole, required=True, help="number of faces")
+    _out(p, "crowd folder (run again with the same arguments to resume)")
+    _seed_sigma(p)
+    p.add_argument("--min-distance", type=_number, default=0.0,
+                   help="least Mahalanobis distance between two faces, SD units (default 0: any)")
+    p.add_argument("--range", dest="ranges", action="append", default=[], metavar="MEASURE=LOW:HIGH",
+                   help="keep faces whose identikit measure lies in a range, in its unit "
+                        "(e.g. nose_length=45:55); repeat for more")
+    _face_formats(p, "fdp,glb,png", "per face, comma-separated: fdp (always), glb, png (a 128² thumbnail); "
+                                    "default all")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=_whole, help="local worker processes (default: one per core)")
+    p.add_argument("--shard-size", type=_whole, default=100, help="faces per task (default 100)")
+
+    p = command("identikit", cmd_identikit, "a face from slider values and shape choices")
+    p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
+                   help="a slider (nose_length=70%% of the population's range, or nose_length=52mm), "
+                        "a shape (face_shape=oval, chin_shape=square) or a look (skin_tone=tan, "
+                        "eye_color=green, eyebrow_thickness=1.5); repeat for more")
+    p.add_argument("--list", action="store_true", help="list the sliders, shapes and looks, then stop")
+    _out(p, required=False)
+    _name(p, "identikit", "file name stem (default identikit)")
+    _face_formats(p)
+    _size(p)
+
+    p = command("photo", cmd_photo, "a face from one photo (landmarks detected or given)")
+    p.add_argument("image", help="the photo (JPEG, PNG, ...)")
+    _out(p)
+    p.add_argument("--landmarks", help="68-point landmarks (.pts or .json) instead of detecting them")
+    p.add_argument("--face", type=_whole, default=None,
+                   help="which detected face, 0 = the largest and most frontal (default)")
+    p.add_argument("--profile", metavar="IMG2",
+                   help="a second photo of the same person, profile or three-quarter view, to pin the depth")
+    p.add_argument("--profile-landmarks", metavar="FILE",
+                   help="the profile's 68 landmarks (.pts, or .json with null for points not seen) "
+                        "instead of detecting them")
+    p.add_argument("--detector", default="mediapipe", help="landmark detector (default mediapipe)")
+    _face_formats(p)
+    _size(p)
+
+    p = command("app", cmd_app, "serve the studio app (Streamlit) in the browser")
+    p.add_argument("--port", type=_whole, default=8501, help="TCP port (default 8501)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only)")
+    p.add_argument("--browser", action="store_true", help="open a browser tab")
+
+    p = command("caricature", cmd_caricature, "a caricature (factor > 1) or anti-caricature (< 1) of a face")
+    _face(p, "the face: an FDP file (.fdp.json)")
+    p.add_argument("--factor", type=_number,
+                   help="exaggeration: 1 the face itself, 1.5 a caricature, 0.5 halfway to the mean face (0..4)")
+    p.add_argument("--top", type=_whole, default=None,
+                   help="exaggerate only the face's TOP most distinctive proportions")
+    p.add_argument("--proportions", type=_formats, default=None,
+                   help="exaggerate these proportions (comma-separated names; --list shows them)")
+    p.add_argument("--list", action="store_true", help="list the face's proportions (z-scores) and stop")
+    _out(p, required=False)
+    _name(p, None, "file name stem (default: the face's, + _caricature)")
+    _face_formats(p)
+    _size(p)
+
+    p = command("expression-mix", cmd_expression_mix, "a face showing a weighted mix of the six basic expressions")
+    _face(p)
+    p.add_argument("weights", nargs="+", metavar="NAME=WEIGHT",
+                   help="joy, sadness, anger, fear, disgust or surprise = 0..1 (1: full intensity), e.g. joy=0.6")
+    _out(p)
+    p.add_argument("--method", default="displacement", choices=("displacement", "muscles"),
+                   help="the mesh written: ICT scans transferred as displacements (default) or the muscle rig")
+    _face_formats(p, "png,glb", "comma list of png (neutral | displacement | muscles), obj, glb, ply (default png,glb)")
+    _size(p, "picture size per view (default 512)")
+
+    p = command("blendshapes", cmd_blendshapes, "export a face with its 52 ARKit blendshapes and 14 visemes (GLB)")
+    _face(p)
+    _out(p, "output .glb (glTF 2.0, morph targets named as ARKit / viseme_NN)")
+
+    p = command("calibrate", cmd_calibrate, "calibrate the generic face to an FDP file")
+    _face(p, "an FDP file (.fdp.json)")
+    _out(p)
+    _face_formats(p, "obj,glb,ply,png", "comma-separated output formats")
+    _size(p, "render size in pixels")
+
+    p = command("database", cmd_database, "build the facial database and its statistics")
+    p.add_argument("--count", type=_whole, default=500, help="faces (default 500)")
+    _seed_sigma(p, None, "seed (default: the studio's)")
+    p.set_defaults(sigma=3.0)
+    _out(p)
+
+    p = command("gallery", cmd_gallery, "regenerate the gallery pictures")
+    _out(p, "output folder (default: the checkout's gallery/)", required=False, default=None)
+
+    for name, func, helptext, what, what_help, level, default, level_help in (
+            ("expression", cmd_expression, "render a face with one of the six basic expressions", "name",
+             "joy, sadness, anger, fear, disgust or surprise", "--intensity", 63,
+             "MPEG-4 intensity 0..63 (default 63)"),
+            ("viseme", cmd_viseme, "render a face saying one of the 14 MPEG-4 visemes", "viseme",
+             "1..14, or one of its phonemes in generic_face/visemes.toml (p, A:, tS, ...)", "--amount", 1.0,
+             "fraction of the full mouth shape, 0..1 (default 1)")):
+        p = command(name, func, helptext)
+        _face(p)
+        p.add_argument(what, help=what_help)
+        p.add_argument(level, type=_number, default=default, help=level_help)
+        _out(p, "output PNG, or .obj/.glb/.ply for the mesh")
+        _view(p, "front, three_quarter or profile (PNG only)")
+        _size(p, "image size in pixels")
+
+    p = command("animate", cmd_animate, "animate a face from a .fap stream")
+    _face(p)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--fap", help="an MPEG-4 .fap file")
+    src.add_argument("--trajectory", help="a feature-point trajectory file (.json, see the README)")
+    _out(p, "clip.mp4, clip.gif, clip.glb (animated glTF), or a folder for PNG frames")
+    _view(p)
+    _size(p, "frame size in pixels (default 512)")
+    p.add_argument("--antialias", action="store_true",
+                   help="4x multisampled frames: smoother edges, about half the speed")
+
+    p = command("speak", cmd_speak, "a face saying a text: video with sound, FAP track, animated GLB")
+    _face(p)
+    p.add_argument("text", nargs="?", help="what to say (UTF-8); or --text-file")
+    p.add_argument("--text-file", help="read the text from a UTF-8 file ('-': standard input)")
+    _out(p, "clip.mp4 (H.264 + AAC), clip.gif, speech.wav, track.fap or clip.glb; repeat for several",
+         action="append")
+    p.add_argument("--voice", default="en-us", help="espeak-ng voice: a language code (en-us, de, fr, ...)")
+    p.add_argument("--rate", type=_number, default=175, help="words per minute (default 175)")
+    p.add_argument("--expression", default=None, help="held while speaking, name:intensity 0..63 (e.g. joy:30)")
+    p.add_argument("--fps", type=_number, default=30, help="frames per second (default 30)")
+    _size(p, "frame size in pixels (default 512)")
+    _view(p)
+    p.add_argument("--seed", type=_whole, default=0, help="blinks and head motion (default 0)")
+    p.add_argument("--list-voices", action="store_true", help="list espeak-ng's voices and stop")
+
+    p = command("fit-muscles", cmd_fit_muscles, "fit the muscles to the ICT action-unit scans and print the table")
+    p.add_argument("--write", action="store_true", help="also rewrite generic_face/au_presets.toml")
+
+    command("info", cmd_info, "data provenance, model size and the generic face's FAPUs")
+    return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.command == "app":
-        from .app.launch import app_command, run_app
-
-        app_command(args.port, args.host)  # validate before starting anything
-        print(f"face-studio app: http://{args.host}:{args.port}/ (Ctrl+C stops it)")
-        return run_app(args.port, args.host, args.browser)
-    from .face import check_formats
-    from .base.output import OutputFile, OutputFolder, check_name
-    from .studio import Studio
-
-    studio = Studio()
-    if args.command == "random":
-        result = studio.write_random(args.out, args.count, args.seed, args.sigma, args.formats, args.size,
-                                     progress=_progress_bar(args.count, "random faces"), force=args.force)
-        print(f"wrote {len(result.faces)} face(s) to {result.out}"
-              + (f"; contact sheet {result.contact_sheet}" if result.contact_sheet else ""))
-    elif args.command == "crowd":
-        from .crowd.plan import parse_range
-        from .crowd.run import run_crowd
-
-        ranges = dict(parse_range(r) for r in args.ranges)
-        result = run_crowd(studio, args.out, args.count, args.seed, args.sigma, args.min_distance, ranges,
-                           args.formats, args.scheduler, args.workers, args.shard_size,
-                           progress=lambda total: _progress_bar_units(total, "faces", "face"), force=args.force)
-        print(f"crowd of {result.count} faces in {result.out}: {result.made_shards} shard(s) made, "
-              f"{result.skipped_shards} already done; closest pair {result.closest_pair:.2f} SD; "
-              f"manifest {result.manifest}")
-    elif args.command == "identikit":
-        if args.list:
-            print(studio.identikit_table())
-            return 0
-        if not args.out:
-            raise StudioError("identikit needs --out (or --list)")
-        settings = dict(args.settings)
-        if len(settings) != len(args.settings):
-            raise StudioError("a setting is given twice")
-        name = check_name(args.name, "--name")
-        formats = check_formats(args.formats)
-        target = OutputFolder(args.out, "identikit", args.force)  # before the identikit space is built
-        face = studio.identikit_from_settings(settings, name=name)
-        files = face.save(target, formats, args.size)
-        for miss in face.generator["unmet"]:
-            _warn(f"not met: {miss['request']}: wanted {miss['wanted']}, got {miss['got']}")
-        asked = sum(len(v) for v in face.generator["requests"].values())
-        met = asked - len(face.generator["unmet"])
-        print(f"identikit face ({face.generator['source']}): {met} of {asked} requests met, Mahalanobis distance "
-              f"{face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
-    elif args.command == "photo":
-        face, files = studio.write_photo(args.out, args.image, args.landmarks, args.face, args.detector,
-                                         args.formats, args.size, args.profile, args.profile_landmarks,
-                                         force=args.force)
-        g = face.generator
-        for doubt in g.get("fit_warnings", ()):
-            _warn(doubt)
-        side = g.get("profile")
-        also = "" if side is None else (f"; profile from {side['landmarks']} landmarks at yaw "
-                                        f"{side['yaw_pitch_roll_deg'][0]:.0f} deg")
-        print(f"photo face from {g['landmarks']} landmarks: reprojection error {g['nme']:.3f} of the eye "
-              f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in g['yaw_pitch_roll_deg'])} deg{also}; "
-              f"wrote {len(files)} files to {args.out}")
-    elif args.command == "caricature":
-        import numpy as np
-
-        if not args.list:
-            if not args.out or args.factor is None:
-                raise StudioError("--factor and --out are required (or --list)")
-            name = None if args.name is None else check_name(args.name, "--name")
-            formats = check_formats(args.formats)
-            target = OutputFolder(args.out, "caricature", args.force)  # before any work
-        face = studio.load_face(args.face)
-        stats = studio.proportion_stats
-        if args.list:
-            z = stats.z(face.fdps)
-            for k in np.argsort(-np.abs(z), kind="stable"):
-                print(f"{stats.proportions.names[k]:32s} {z[k]:+6.2f} SD   {stats.proportions.labels[k]}")
-            return 0
-        made, c = studio.caricature(face, args.factor, args.top, args.proportions)
-        if name:
-            made.name = name
-        files = made.save(target, formats, args.size)
-        folds = made.calibration.folds_left
-        print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
-              f"{c.distinctiveness:.2f} SD, Mahalanobis {face.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
-              f"{folds} flipped triangles, skin inside the eyes or teeth {made.calibration.penetration_mm:.2f} mm; "
-              f"wrote {len(files)} files to {args.out}")
-    elif args.command == "expression-mix":
-        from .animation.jobs import write_expression_mix
-
-        files, weights = write_expression_mix(studio, args.face, args.weights, args.out, args.method, args.formats,
-                                              args.size, force=args.force)
-        mix = ", ".join(f"{k} {w:g}" for k, w in weights.items())
-        print(f"{args.method} mix ({mix}) of {args.face}: wrote {len(files)} files to {args.out}")
-    elif args.command == "blendshapes":
-        OutputFile(args.out, args.force, (".glb",), "blendshapes output")  # before the face is built
-        face = studio.load_face(args.face)
-        path, names = face.write_blendshapes(args.out, force=args.force)
-        print(f"wrote {path}: {len(names)} morph targets ({sum(not n.startswith('viseme_') for n in names)} ARKit, "
-              f"{sum(n.startswith('viseme_') for n in names)} visemes){', textured' if face.texture is not None else ''}")
-    elif args.command == "calibrate":
-        formats = check_formats(("fdp",) + tuple(f for f in args.formats if f != "fdp"))
-        target = OutputFolder(args.out, "calibrate", args.force)  # before any work
-        face = studio.load_face(args.fdp_file)
-        files = face.save(target, formats, args.size)
-        cal = face.calibration
-        print(f"calibrated {args.fdp_file}: max feature-point error {cal.max_error_mm:.4f} mm, "
-              f"Mahalanobis distance {face.mahalanobis:.2f}; wrote {len(files)} files to {args.out}")
-    elif args.command == "database":
-        from .base.constants import DATABASE_SEED
-
-        seed = DATABASE_SEED if args.seed is None else args.seed
-        files = studio.write_database(args.out, args.count, seed, args.sigma, force=args.force)
-        print(f"wrote the database of {args.count} faces: " + ", ".join(p.name for p in files))
-    elif args.command == "gallery":
-        from .base.paths import data_root
-
-        # the checkout's gallery/ also holds the app's screenshots: its pictures
-        # are replaced by name there (they are the project's, in git)
-        out = Path(args.out) if args.out else data_root() / "gallery"
-        files = studio.write_gallery(out, force=args.force or not args.out)
-        print("wrote " + ", ".join(str(p) for p in files))
-    elif args.command == "expression":
-        from .animation.jobs import write_expression
-
-        path = write_expression(studio, args.face, args.name, args.intensity, args.out, args.view, args.size,
-                                force=args.force)
-        print(f"wrote {path}")
-    elif args.command == "viseme":
-        from .animation.jobs import write_viseme
-
-        path = write_viseme(studio, args.face, args.viseme, args.amount, args.out, args.view, args.size,
-                            force=args.force)
-        print(f"wrote {path}")
-    elif args.command == "animate":
-        from .animation.jobs import write_animation
-
-        path, frames = write_animation(studio, args.face, args.fap, args.out, args.view, args.size,
-                                       progress=_progress_bar_frames, warn=_warn, trajectory_path=args.trajectory,
-                                       antialias=args.antialias, force=args.force)
-        print(f"wrote {path} ({frames} frames)")
-    elif args.command == "speak":
-        if args.list_voices:
-            from .speech.tts import voices
-
-            for v in voices():
-                print(f"{(v.languages or ('',))[0]:16s} {v.identifier:28s} {v.name}")
-            return 0
-        from .speech.clip import write_speech
-
-        if (args.text is None) == (args.text_file is None):
-            raise StudioError("give the text or --text-file, not both")
-        text = args.text
-        if args.text_file is not None:
-            from .base.constants import SPEECH_MAX_CHARS
-            from .base.datafile import read_bytes, read_stream
-
-            limit = 4 * SPEECH_MAX_CHARS  # UTF-8: at most 4 bytes a character
-            text = (read_stream(sys.stdin.buffer, "standard input", "text", limit) if args.text_file == "-"
-                    else read_bytes(args.text_file, "text file", limit))
-        clip = write_speech(studio, args.face, text, args.out, args.voice, args.rate, args.expression, args.fps,
-                            args.size, args.view, args.seed, progress=_progress_bar_frames, force=args.force)
-        print(f"{clip.duration:.2f} s of speech, {clip.phonemes} phonemes, {clip.frames} frames; wrote "
-              + ", ".join(str(p) for p in clip.files))
-    elif args.command == "fit-muscles":
-        from .animation.fit import fit_action_units, fit_table, presets_document
-        from .base.atomic import write_bytes_atomic
-        from .base.paths import generic_face_dir
-
-        fits = fit_action_units()
-        print(fit_table(fits))
-        if args.write:
-            from .animation.rig import FaceRig
-
-            names = FaceRig(studio.mesh.vertices).muscle_names
-            path = write_bytes_atomic(generic_face_dir() / "au_presets.toml",
-                                      presets_document(fits, names).encode())
-            print(f"wrote {path}")
-    elif args.command == "info":
-        from .generic.fapu import compute_fapu
-        from .generic.mesh import archive_path, archive_sha256
-
-        m = studio.model
-        fapu = compute_fapu(studio.feature_points.positions(studio.mesh.vertices))
-        print(f"face-studio {__version__}")
-        print(f"generic face: {archive_path()} (sha256 {archive_sha256()[:16]}...), "
-              f"{studio.mesh.n_vertices} vertices, {studio.mesh.n_modes} identity modes")
-        print(f"feature points: {len(studio.feature_points)}; measures: {', '.join(studio.measures.names)}")
-        print(f"FDP model: {m.n_components} components, {m.explained.sum():.1%} of the variance, "
-              f"fit on {m.meta.get('database_faces')} faces")
-        print("generic FAPUs (mm): " + ", ".join(f"{k} {v:.2f}" for k, v in fapu.to_dict().items()))
-    return 0
+    """Run the parsed command (its ``func``)."""
+    return args.func(args)
 
 
 def main(argv: list[str] | None = None) -> int:

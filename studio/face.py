@@ -1,64 +1,126 @@
-"""A face of the studio: an FDP set and, lazily, its calibrated head.
+"""A face of the studio: an FDP set, how it was made, and, lazily, its calibrated head.
 
-A thin object over the functional core: it holds the FDP set, delegates to
-the :class:`~studio.studio.Studio`'s calibrator, renderer and exporters, and
-caches what it computed.
+:class:`Face` is immutable: its arrays are read-only and a changed face is a
+new one (:meth:`Face.replace`). What it computes (the calibrated mesh, the
+rig, renders) is cached on it. It computes with a :class:`FaceContext`, the
+shared read-only resources (generic face, feature points, FDP model,
+calibrator, renderer), which every face of a :class:`~studio.studio.Studio`
+shares. Writing a face's files is the formats package's job
+(:mod:`studio.formats.face_files`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from PIL import Image
 
-from .calibration.calibrate import CalibrationResult
 from .base.errors import StudioError
-from .generic.fapu import FAPU, compute_fapu
-from .base.atomic import atomic_path
-from .formats.fdp_file import write_fdp_file
-from .formats.mesh_export import write_glb, write_obj, write_ply
-from .base.output import OutputFile, OutputFolder, check_name
+from .calibration.calibrate import CalibrationResult, Calibrator, check_fdp_array
+from .calibration.rigid import RigidPart, load_rigid_parts
+from .generators.provenance import Provenance
 from .generic.appearance import Appearance
-
-if TYPE_CHECKING:
-    from .studio import Studio
-
-#: What :meth:`Face.save` can write.
-FORMATS = ("fdp", "obj", "glb", "ply", "png")
-
-
-def check_formats(formats, allowed: tuple[str, ...] = FORMATS) -> tuple[str, ...]:
-    """Validate a list of output formats (each one of ``allowed``, at least one)."""
-    formats = tuple(dict.fromkeys(formats))
-    bad = [f for f in formats if f not in allowed]
-    if bad or not formats:
-        raise StudioError(f"formats must be chosen from {', '.join(allowed)}; got {', '.join(bad) or 'none'}")
-    return formats
+from .generic.fapu import FAPU, compute_fapu
+from .generic.feature_points import FeaturePointSet, load_feature_points
+from .generic.mesh import GenericMesh, load_generic_mesh
+from .population.database import FaceDatabase, default_database
+from .population.measures import MeasureSet, load_measures
+from .population.pca import FDPModel, fit_fdp_model
 
 
-__all__ = ["FORMATS", "Face", "check_formats", "check_name"]
+class FaceContext:
+    """The read-only resources faces compute with, each built on first use, once.
+
+    Parameters
+    ----------
+    model_path : str or Path, optional
+        A saved FDP model to use instead of fitting one on the default database.
+    """
+
+    def __init__(self, model_path: str | Path | None = None):
+        self._model_path = Path(model_path) if model_path else None
+
+    @cached_property
+    def mesh(self) -> GenericMesh:
+        return load_generic_mesh()
+
+    @cached_property
+    def feature_points(self) -> FeaturePointSet:
+        return load_feature_points()
+
+    @cached_property
+    def parts(self) -> tuple[RigidPart, ...]:
+        return load_rigid_parts()
+
+    @cached_property
+    def measures(self) -> MeasureSet:
+        return load_measures()
+
+    @cached_property
+    def database(self) -> FaceDatabase:
+        return default_database()
+
+    @cached_property
+    def model(self) -> FDPModel:
+        if self._model_path is not None:
+            return FDPModel.load(self._model_path)
+        db = self.database
+        return fit_fdp_model(db.fdps, db.fdp_ids, meta={"database_faces": len(db), "database_seed": db.seed,
+                                                         "database_sigma": db.sigma})
+
+    @cached_property
+    def calibrator(self) -> Calibrator:
+        return Calibrator(self.mesh, self.feature_points)
+
+    @cached_property
+    def renderer(self):
+        """The offscreen renderer (:class:`~studio.render.renderer.FaceRenderer`)."""
+        from .render.renderer import FaceRenderer
+
+        return FaceRenderer(self.mesh, self.feature_points)
+
+    @cached_property
+    def transfer_inputs(self) -> tuple:
+        """What every expression transfer needs: the expressions' ICT shape
+        weights (6, E), the FAPU of each point and axis, the mean face's FAPU,
+        the rigid parts' vertices (computed once)."""
+        from .animation.expression_transfer import axis_units, load_expression_scan_weights
+        from .animation.faps import load_faps
+
+        fdps = self.feature_points
+        return (load_expression_scan_weights(self.mesh.expression_names), axis_units(load_faps(), fdps.index),
+                compute_fapu(fdps.positions(self.mesh.vertices), fdps), tuple(p.vertices for p in self.parts))
 
 
-@dataclass(eq=False)
+def _read_only(array: np.ndarray | None, dtype) -> np.ndarray | None:
+    if array is None:
+        return None
+    out = np.array(array, dtype=dtype)  # a copy: the caller's array stays theirs
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
 class Face:
-    """A face: 84 feature points and how they were made.
+    """A face: 84 feature points and how they were made (immutable).
 
     Attributes
     ----------
-    fdps : (84, 3) float
+    fdps : (84, 3) float, read-only
         Feature points, millimetres, generic face frame.
-    generator : dict
-        Provenance (generator name, seed, index, ...), stored in the FDP file.
-    studio : Studio
+    context : FaceContext
+        The shared resources it computes with.
+    provenance : Provenance
+        How it was made (a typed record per generator), stored in the FDP file.
     name : str
         Used for file names.
     appearance : Appearance
         Skin and iris colour, eyebrow thickness (renders, exports, the FDP file).
-    texture : (S, S, 3) uint8, optional
+    texture : (S, S, 3) uint8, read-only, optional
         A photo baked into the skin's UV tile (photo faces): OBJ and GLB carry it.
     fold_reference : Face, optional
         A fold-free face this one was made from (a caricature's source): its
@@ -66,23 +128,44 @@ class Face:
     """
 
     fdps: np.ndarray
-    generator: dict
-    studio: "Studio" = field(repr=False)
+    context: FaceContext = field(repr=False)
+    provenance: Provenance = field(default_factory=Provenance)
     name: str = "face"
     appearance: Appearance = field(default_factory=Appearance)
     texture: np.ndarray | None = field(default=None, repr=False)
     fold_reference: "Face | None" = field(default=None, repr=False)
 
+    def __post_init__(self):
+        object.__setattr__(self, "fdps", _read_only(check_fdp_array(self.fdps), np.float64))
+        if self.texture is not None:
+            texture = np.asarray(self.texture)
+            if texture.ndim != 3 or texture.shape[2] != 3 or texture.shape[0] != texture.shape[1]:
+                raise StudioError(f"texture must be (S, S, 3) uint8, not shape {texture.shape}")
+            object.__setattr__(self, "texture", _read_only(texture, np.uint8))
+        if not isinstance(self.provenance, Provenance):
+            raise StudioError(f"provenance must be a Provenance record, not {type(self.provenance).__name__}")
+
+    def replace(self, **changes) -> "Face":
+        """A new face with some fields changed (nothing cached is carried over)."""
+        return dataclasses.replace(self, **changes)
+
     @cached_property
     def calibration(self) -> CalibrationResult:
         """The calibrated generic face (computed once)."""
         ref = None if self.fold_reference is None else self.fold_reference.vertices
-        return self.studio.calibrator.calibrate(self.fdps, fold_reference=ref)
+        result = self.context.calibrator.calibrate(self.fdps, fold_reference=ref)
+        result.vertices.setflags(write=False)  # shared by every caller
+        return result
 
     @property
     def vertices(self) -> np.ndarray:
-        """(V, 3) calibrated mesh, millimetres."""
+        """(V, 3) calibrated mesh, millimetres, read-only."""
         return self.calibration.vertices
+
+    @property
+    def mesh(self) -> GenericMesh:
+        """The generic face (topology, UVs, materials) the vertices belong to."""
+        return self.context.mesh
 
     @cached_property
     def animator(self):
@@ -97,7 +180,7 @@ class Face:
         :mod:`~studio.animation.expression_transfer`), built once."""
         from .animation.expression_transfer import ExpressionTransfer, fapu_ratios, scale_field
 
-        _, units, reference, rigid = self.studio._transfer_inputs
+        _, units, reference, rigid = self.context.transfer_inputs
         ratios, overall = fapu_ratios(self.fapu, reference, units, len(self.fdps))
         field = scale_field(self.vertices, self.fdps, ratios, overall, rigid)
         return ExpressionTransfer(field=field, rotation=self.calibration.rotation)
@@ -120,13 +203,13 @@ class Face:
             return self.animator.expression_mix(mix)
         if method != "displacement":
             raise StudioError(f"method must be 'displacement' or 'muscles', not {method!r}")
-        scan_weights = self.studio._transfer_inputs[0]
-        return self.vertices + self.expression_transfer.apply(compose(scan_weights, mix, self.studio.mesh.expression_deltas))
+        scan_weights = self.context.transfer_inputs[0]
+        return self.vertices + self.expression_transfer.apply(compose(scan_weights, mix, self.mesh.expression_deltas))
 
     def blendshapes(self) -> tuple[list[str], np.ndarray]:
         """This face's 52 ARKit blendshapes and 14 visemes: names and (66, V, 3)
-        float32 offsets from :attr:`vertices` (mm), built once (about 20 MB);
-        see :mod:`~studio.animation.blendshapes`."""
+        float32 offsets from :attr:`vertices` (mm), built once (about 20 MB),
+        read-only; see :mod:`~studio.animation.blendshapes`."""
         names, fields = self._blendshapes
         return list(names), fields
 
@@ -134,48 +217,26 @@ class Face:
     def _blendshapes(self) -> tuple[tuple[str, ...], np.ndarray]:
         from .animation.blendshapes import face_blendshapes
 
-        mesh = self.studio.mesh
+        mesh = self.mesh
         names, fields = face_blendshapes(self.expression_transfer, self.animator, mesh.expression_names,
                                          mesh.expression_deltas)
         fields.setflags(write=False)  # shared by every caller
         return tuple(names), fields
 
-    def write_blendshapes(self, path: str | Path, force: bool = False) -> tuple[Path, list[str]]:
-        """Write the face with its blendshapes as glTF 2.0 morph targets (GLB,
-        metres; the photo texture too where there is one), atomically; an
-        existing file is replaced only with ``force``.
-
-        Returns
-        -------
-        path : Path
-        names : list of str
-            The morph targets, in the file's order.
-        """
-        from .animation.faps import viseme_phonemes
-        from .formats.gltf import blendshape_glb_bytes
-        target = OutputFile(path, force, suffixes=(".glb",), what="blendshapes output")
-        names, fields = self.blendshapes()
-        visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
-        data = blendshape_glb_bytes(self.vertices, self.studio.mesh, names, fields, self.appearance, self.texture,
-                                    extras={"visemePhonemes": visemes, "face": self.name})
-        with target.writing() as tmp:
-            tmp.write_bytes(data)
-        return target.path, names
-
     @cached_property
     def fapu(self) -> FAPU:
-        return compute_fapu(self.fdps, self.studio.feature_points)
+        return compute_fapu(self.fdps, self.context.feature_points)
 
     @cached_property
     def measures(self) -> dict[str, float]:
         """Identikit measures (``rules/measures.toml``) of the FDP set."""
-        values = self.studio.measures.evaluate(self.fdps)
-        return dict(zip(self.studio.measures.names, map(float, values)))
+        measures = self.context.measures
+        return dict(zip(measures.names, map(float, measures.evaluate(self.fdps))))
 
     @cached_property
     def mahalanobis(self) -> float:
         """Plausibility: Mahalanobis distance from the mean face in the FDP model."""
-        return float(self.studio.model.mahalanobis(self.fdps))
+        return float(self.context.model.mahalanobis(self.fdps))
 
     def render(self, view: str = "front", size: int = 512, antialias: bool = True) -> Image.Image:
         """A rendered picture of the calibrated face (cached per view, size and antialiasing;
@@ -192,24 +253,24 @@ class Face:
         a = self.appearance
         if self.texture is not None:
             kwargs.setdefault("colors", self._textured_colors)
-        return self.studio.renderer.render(vertices, view, size, skin_color=a.skin_color, iris_color=a.iris_color,
-                                           brow_thickness=a.eyebrow_thickness, **kwargs).color
+        return self.context.renderer.render(vertices, view, size, skin_color=a.skin_color, iris_color=a.iris_color,
+                                            brow_thickness=a.eyebrow_thickness, **kwargs).color
 
     def frame_sequence(self, view: str = "front", size: int = 512):
         """A fast renderer of many poses of this face from one camera, with its
         appearance: a :class:`~studio.render.sequence.FrameSequence` (a context manager)."""
         a = self.appearance
         colors = self._textured_colors if self.texture is not None else None
-        return self.studio.renderer.sequence(view, size, skin_color=a.skin_color, iris_color=a.iris_color,
-                                             brow_thickness=a.eyebrow_thickness, colors=colors)
+        return self.context.renderer.sequence(view, size, skin_color=a.skin_color, iris_color=a.iris_color,
+                                              brow_thickness=a.eyebrow_thickness, colors=colors)
 
     @cached_property
     def _textured_colors(self) -> np.ndarray:
         """(V, 3) sRGB: the painted colours, the face skin's from the texture."""
-        from .formats.mesh_export import TEXTURED_MATERIAL, vertex_colors
+        from .generic.painting import TEXTURED_MATERIAL, appearance_colors
 
-        mesh = self.studio.mesh
-        colors = vertex_colors(mesh, self.appearance)
+        mesh = self.mesh
+        colors = appearance_colors(mesh, self.appearance)
         sel = mesh.triangle_material == mesh.material_index(TEXTURED_MATERIAL)
         verts, uvi = mesh.triangles[sel].ravel(), mesh.triangle_uvs[sel].ravel()
         uv = mesh.uvs[uvi].astype(np.float64)
@@ -234,57 +295,3 @@ class Face:
         """Drop the cached head and pictures (long runs keep memory bounded)."""
         for key in ("calibration", "_renders", "animator", "_textured_colors", "expression_transfer", "_blendshapes"):
             self.__dict__.pop(key, None)
-
-    def save(self, folder: "str | Path | OutputFolder", formats=FORMATS, size: int = 512, force: bool = False,
-             command: str = "face") -> list[Path]:
-        """Write the face's files (:meth:`write_files`) into ``folder`` as a whole.
-
-        The folder must be new, empty or an earlier output of the same
-        ``command``, unless ``force``: see :mod:`studio.base.output`. An
-        :class:`~studio.base.output.OutputFolder` already checked is used as it is.
-
-        Returns
-        -------
-        list of Path
-            The files, in their final folder.
-        """
-        formats = check_formats(formats)
-        target = folder if isinstance(folder, OutputFolder) else OutputFolder(folder, command, force)
-        with target.writing() as stage:
-            written = self.write_files(stage, formats, size)
-        return [target.path / w for w in written]
-
-    def write_files(self, folder: str | Path, formats=FORMATS, size: int = 512) -> list[str]:
-        """Write the face's files into an existing folder (no checks of what is there).
-
-        Files: ``<name>.fdp.json``, ``<name>.obj`` + ``.mtl`` (+ ``<name>_skin.png``
-        with a texture), ``<name>.glb``, ``<name>.ply`` and ``<name>.png`` (front
-        and three-quarter views).
-
-        Returns
-        -------
-        list of str
-            The file names written.
-        """
-        formats = check_formats(formats)
-        stage = Path(folder)
-        written: list[str] = []
-        if "fdp" in formats:
-            write_fdp_file(stage / f"{self.name}.fdp.json", self.fdps, dict(self.generator), self.measures,
-                           self.appearance)
-            written.append(f"{self.name}.fdp.json")
-        if "obj" in formats:
-            write_obj(stage / f"{self.name}.obj", self.vertices, self.studio.mesh, self.appearance, self.texture)
-            written += [f"{self.name}.obj", f"{self.name}.mtl"] + (
-                [f"{self.name}_skin.png"] if self.texture is not None else [])
-        if "glb" in formats:
-            write_glb(stage / f"{self.name}.glb", self.vertices, self.studio.mesh, self.appearance, self.texture)
-            written.append(f"{self.name}.glb")
-        if "ply" in formats:
-            write_ply(stage / f"{self.name}.ply", self.vertices, self.studio.mesh, self.appearance)
-            written.append(f"{self.name}.ply")
-        if "png" in formats:
-            with atomic_path(stage / f"{self.name}.png") as tmp:
-                self.panel(size).save(tmp, format="PNG")
-            written.append(f"{self.name}.png")
-        return written

@@ -173,7 +173,7 @@ def _seed_fdp() -> bytes:
     from studio.studio import Studio
 
     face = Studio().random_faces(1, seed=3)[0]
-    return fdp_bytes(face.fdps, face.generator, face.measures, face.appearance)
+    return fdp_bytes(face.fdps, face.provenance.to_dict(), face.measures, face.appearance)
 
 
 def _seed_fdp_provenance() -> tuple[bytes, ...]:
@@ -192,7 +192,7 @@ def _seed_fdp_provenance() -> tuple[bytes, ...]:
                  "source": "solved", "unmet": [{"request": "nose_length", "wanted": 50.0, "got": 48.0,
                                                 "off_by": 2.0, "unit": "mm"}]}
     return tuple(fdp_bytes(f.fdps, g, None, f.appearance)
-                 for f, g in ((twice, twice.generator), (face, photo), (face, identikit)))
+                 for f, g in ((twice, twice.provenance.to_dict()), (face, photo), (face, identikit)))
 
 
 def _seed_speech_text() -> tuple[bytes, ...]:
@@ -253,7 +253,7 @@ def _seed_fap() -> bytes:
 
 
 def _seed_trajectory() -> bytes:
-    from studio.animation.trajectory import FORMAT
+    from studio.formats.trajectory_file import FORMAT
 
     pts = {"3.1": [[0, 1, 2], [0, 1.5, 2]], "3.3": [[0, 0, 2], [0, 0.2, 2]]}
     return json.dumps({"format": FORMAT, "format_version": 1, "fps": 25, "units": "mm",
@@ -342,13 +342,13 @@ def _rules_targets() -> list[Target]:
 
 def targets() -> list[Target]:
     """Every parser target, with its seed files."""
-    from studio.animation.trajectory import read_trajectory
+    from studio.formats.trajectory_file import read_trajectory
     from studio.generic.mesh import load_generic_mesh
     from studio.formats.fap_file import read_fap
     from studio.formats.fdp_file import read_fdp_file
     from studio.photo.image import read_photo
     from studio.formats.landmark_file import read_landmarks
-    from studio.studio import read_skin_texture
+    from studio.formats.face_files import read_skin_texture
 
     pts, js = _seed_landmarks()
     mesh_loader = getattr(load_generic_mesh, "__wrapped__", load_generic_mesh)

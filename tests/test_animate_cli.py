@@ -11,8 +11,10 @@ from PIL import Image
 
 from studio import cli
 from studio.animation.animate import FaceAnimator
-from studio.formats.fap_file import FapTrack, write_fap
+from studio.animation.track import FapTrack
+from studio.formats.fap_file import write_fap
 from studio.formats.fdp_file import write_fdp_file
+from studio.formats.face_files import read_face
 
 
 def run_cli(capsys, *args):
@@ -159,7 +161,7 @@ def test_animated_glb_plays_the_clip(capsys, tmp_path, studio, face_file, fap_fi
     assert all(len(p["targets"]) == n_targets for p in prims)
     weights = _accessor(doc, blob, anim["samplers"][0]["output"]).reshape(5, n_targets)
     # rebuild the face primitive at each frame and compare with the rig (before the head turn)
-    face = studio.load_face(face_file)
+    face = read_face(face_file, studio.context)
     animator = FaceAnimator(face.vertices)
     frames = list(animator.frames(clip))
     face_prim = next(p for p, m in zip(prims, doc["materials"]) if m["name"] == "M_Face")

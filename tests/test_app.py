@@ -57,14 +57,14 @@ def test_random_page_follows_seed_and_choice():
     at = page_test("random")
     assert not at.exception and len(at.image) >= 3  # crowd sheet + two preview views
     first = current(at)
-    assert first.generator["name"] == "random" and first.generator["seed"] == 0
+    assert first.provenance.kind == "random" and first.provenance.seed == 0
     at.number_input(key="rnd_seed").set_value(41).run()
     at.selectbox(key="rnd_pick").set_value(3).run()
     face = current(at)
-    assert (face.generator["seed"], face.generator["index"]) == (41, 3)
+    assert (face.provenance.seed, face.provenance.index) == (41, 3)
     assert not np.allclose(face.fdps, first.fdps)
     at.slider(key="rnd_sigma").set_value(0.5).run()
-    assert current(at).generator["sigma"] == 0.5
+    assert current(at).provenance.sigma == 0.5
     assert not at.exception
 
 
@@ -124,7 +124,7 @@ def test_identikit_conflict_shows_what_is_unmet():
     assert not at.exception and not at.error
     assert at.warning and "could not meet" in at.warning[0].value
     face = current(at)
-    assert face.generator["unmet"] and np.isfinite(face.fdps).all()
+    assert face.provenance.unmet and np.isfinite(face.fdps).all()
 
 
 def test_export_page_without_and_with_a_face():
@@ -214,7 +214,7 @@ def test_photo_face_from_uploaded_bytes(studio, tmp_path):
     from studio.formats.landmark_file import pts_text
 
     made, result = state.photo_face(buf.getvalue(), "me.jpg", pts_text(uv - 0.5).encode(), "me.pts", 0)
-    assert made.generator["name"] == "photo" and made.texture is not None and made.name == "me"
+    assert made.provenance.kind == "photo" and made.texture is not None and made.name == "me"
     files = state.downloads(made, "me")
     with zipfile.ZipFile(io.BytesIO(files.obj_zip)) as z:
         assert sorted(z.namelist()) == ["me.mtl", "me.obj", "me_skin.png"]
@@ -236,7 +236,7 @@ def test_photo_face_from_uploaded_bytes(studio, tmp_path):
            "points": [[float(x) - 0.5, float(y) - 0.5] if v else None for (x, y), v in zip(suv, seen)]}
     made2, result2 = state.photo_face(buf.getvalue(), "me.jpg", pts_text(uv - 0.5).encode(), "me.pts", 0,
                                       side_png.getvalue(), json.dumps(doc).encode(), "side.json")
-    assert result2.profile is not None and made2.generator["profile"]["landmarks"] == "file side.json"
+    assert result2.profile is not None and made2.provenance.profile.landmarks == "file side.json"
     assert abs(abs(result2.profile.yaw_pitch_roll_deg[0]) - 90) < 15
 
 
@@ -342,8 +342,8 @@ def test_caricature_becomes_the_current_face_and_exports():
     at.slider(key="car_factor").set_value(2.0).run()
     at.button(key="car_use").click().run()
     made = current(at)
-    assert made.generator["name"] == "caricature" and made.generator["factor"] == 2.0
-    assert made.generator["source"]["name"] == source.name
+    assert made.provenance.kind == "caricature" and made.provenance.factor == 2.0
+    assert made.provenance.source_name == source.name
     assert made.mahalanobis == pytest.approx(2 * source.mahalanobis, rel=0.05)
     assert at.slider(key="car_factor").value == 1.0 and "now the current face" in at.success[0].value
     assert at.button(key="car_use").disabled  # factor 1: the face itself

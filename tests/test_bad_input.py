@@ -203,7 +203,7 @@ def test_speak_text_that_is_not_utf8(capsys, tmp_path, face_file):
 
 
 def test_speech_length_is_bounded_by_its_duration(studio, tmp_path, face_file):
-    from studio.speech.clip import write_speech
+    from studio.jobs.speak import write_speech
 
     with pytest.raises(StudioError, match="takes .* s to say; a clip holds at most 5 s"):
         write_speech(studio, face_file, "龍" * 40, [tmp_path / "x.wav"], max_seconds=5)

@@ -14,6 +14,8 @@ from studio.animation.blendshapes import ARKIT_COUNT, arkit_deltas, load_arkit_s
 from studio.cli import main
 from studio.base.errors import DataFileError
 from studio.base.paths import data_root
+from studio.formats.face_files import write_face_files
+from studio.generators.provenance import PhotoProvenance
 
 VALIDATOR = data_root() / "tools" / "gltf_validate.js"
 HAVE_VALIDATOR = shutil.which("node") is not None and (data_root() / "tools" / "node_modules" / "gltf-validator").is_dir()
@@ -124,13 +126,10 @@ def run(capsys, *args):
 def textured_file(face, tmp_path_factory, rng_module):
     """The face saved as a photo face is: FDP file + skin texture beside it."""
     folder = tmp_path_factory.mktemp("textured")
-    face.texture = rng_module.integers(0, 256, (128, 128, 3), dtype=np.uint8)
-    face.generator["texture_from_photo"] = 0.5
-    try:
-        face.save(folder, ("fdp", "obj"))
-    finally:
-        face.texture = None
-        face.generator.pop("texture_from_photo")
+    textured = face.replace(texture=rng_module.integers(0, 256, (128, 128, 3), dtype=np.uint8),
+                            provenance=PhotoProvenance(photo="test.png", landmarks="file test.pts", nme=0.0,
+                                                       texture_from_photo=0.5))
+    write_face_files(textured, folder, ("fdp", "obj"))
     return folder / f"{face.name}.fdp.json"
 
 
@@ -159,7 +158,7 @@ def test_blendshapes_command_writes_a_glb_a_reader_loads(capsys, tmp_path, face,
     k = names.index("mouthSmileLeft")
     target = _accessor(gltf, blob, skin.targets[k]["POSITION"])
     # the skin primitive's vertices: its triangles' (vertex, uv) pairs, in first-seen sorted order
-    m = face.studio.mesh
+    m = face.mesh
     sel = m.triangle_material == m.material_index("M_Face")
     pairs = np.unique(np.stack([m.triangles[sel].ravel(), m.triangle_uvs[sel].ravel()], axis=1), axis=0)
     want = (face.vertices + fields[k])[pairs[:, 0]] * 1e-3

@@ -14,6 +14,7 @@ from studio.base.errors import DataFileError, StudioError
 from studio.generators.caricature import caricature, check_factor, exaggerate_difference, proportion_targets
 from studio.population.measures import load_measures
 from studio.population.proportions import MIN_PROPORTIONS, load_proportions, parse_proportions
+from studio.formats.face_files import write_face_files
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +147,7 @@ def test_bad_caricature_requests(studio, stats, modes):
 def face_file(studio, tmp_path_factory):
     folder = tmp_path_factory.mktemp("car")
     face = studio.random_faces(1, seed=3, sigma=2.0)[0]
-    return face.save(folder, ("fdp",))[0]
+    return folder / write_face_files(face, folder, ("fdp",))[0]
 
 
 @pytest.mark.render

@@ -104,19 +104,20 @@ def test_unwritable_output_folder(capsys, tmp_path):
 
 
 def test_failure_mid_run_leaves_no_partial_files(capsys, tmp_path, monkeypatch):
-    import studio.face as face_module
+    import studio.formats.face_files as face_files
 
     calls = {"n": 0}
-    real = face_module.write_glb
+    real = face_files.write_bytes_atomic
 
-    def failing(path, *a, **k):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            Path(path).write_bytes(b"half a glb")  # as a real crash would
-            raise OSError(28, "No space left on device", str(path))
-        return real(path, *a, **k)
+    def failing(path, data):
+        if Path(path).suffix == ".glb":
+            calls["n"] += 1
+            if calls["n"] == 2:
+                Path(path).write_bytes(b"half a glb")  # as a real crash would
+                raise OSError(28, "No space left on device", str(path))
+        return real(path, data)
 
-    monkeypatch.setattr(face_module, "write_glb", failing)
+    monkeypatch.setattr(face_files, "write_bytes_atomic", failing)
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "random", "--count", "3", "--size", "64", "--out", str(out))
     assert code == 2 and "No space left on device" in err and err.count("\n") == 1

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from studio.cli import main
-from studio.crowd.plan import parse_range, plan_crowd
-from studio.crowd.run import run_crowd, verify_crowd
+from studio.generators.crowd import parse_range, plan_crowd
+from studio.jobs.crowd import run_crowd, verify_crowd
 from studio.base.errors import StudioError
 
 
@@ -160,7 +160,7 @@ def test_crowd_on_an_existing_cluster(studio, tmp_path):
     """--scheduler: the shards go to a cluster someone else started."""
     from dask.distributed import LocalCluster
 
-    from studio.crowd.run import plain_main
+    from studio.jobs.crowd import plain_main
 
     with plain_main():
         cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None)

@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from studio.base.errors import StudioError
+from studio.formats.database_files import write_database_files
 from studio.population.database import build_database, identity_fdps
 from studio.population.sampling import truncated_normal_batch
 
@@ -51,7 +52,7 @@ def test_fdps_follow_the_identity_weights(database):
 
 def test_write_tables_statistics_and_plot(tmp_path):
     db = build_database(30, seed=1, sigma=3.0)
-    files = db.write(tmp_path / "db")
+    files = write_database_files(db, tmp_path / "db")
     names = {p.name for p in files}
     assert names == {"database.csv", "database.parquet", "measure_summary.csv", "measure_summary.json",
                      "measure_distributions.png"}

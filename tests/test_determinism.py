@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from studio.formats.fap_file import FapTrack, read_fap, write_fap
+from studio.animation.track import FapTrack
+from studio.formats.fap_file import read_fap, write_fap
 from studio.render.renderer import FaceRenderer
 
 from test_speech import HAVE_ESPEAK

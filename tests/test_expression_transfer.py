@@ -12,6 +12,7 @@ from studio.animation.fit import load_action_units
 from studio.cli import main
 from studio.base.errors import DataFileError, StudioError
 from studio.generic.fapu import compute_fapu
+from studio.formats.face_files import write_face_files
 
 
 @pytest.fixture(scope="module")
@@ -42,14 +43,14 @@ def test_mean_face_takes_the_scans_unchanged(studio, generic_points):
     mean = studio.face_from_fdps(generic_points)
     np.testing.assert_allclose(mean.expression_transfer.field, 1.0, atol=1e-12)
     got = mean.expression_mix({"surprise": 1.0}) - mean.vertices
-    want = compose(studio._transfer_inputs[0], mix_vector({"surprise": 1.0}), studio.mesh.expression_deltas)
+    want = compose(studio.context.transfer_inputs[0], mix_vector({"surprise": 1.0}), studio.mesh.expression_deltas)
     assert np.abs(got - want).max() < 0.01 * np.abs(want).max()
 
 
 def test_a_uniformly_larger_face_gets_uniformly_larger_displacements(studio, generic_points, mesh):
     centre = generic_points.mean(axis=0)
     big = centre + 1.15 * (generic_points - centre)
-    _, units, reference, rigid = studio._transfer_inputs
+    _, units, reference, rigid = studio.context.transfer_inputs
     ratios, overall = fapu_ratios(compute_fapu(big, studio.feature_points), reference, units, len(big))
     assert overall == pytest.approx(1.15)
     np.testing.assert_allclose(ratios, 1.15)
@@ -63,7 +64,7 @@ def test_the_field_follows_the_faps_units(studio, face):
     units = axis_units(load_faps(), fdps.index)
     assert units[(fdps.index("8.3"), 0)] == "MW" and units[(fdps.index("2.2"), 1)] == "MNS"
     assert units[(fdps.index("4.1"), 1)] == "ENS" and units[(fdps.index("3.1"), 1)] == "IRISD"
-    _, units, reference, rigid = studio._transfer_inputs
+    _, units, reference, rigid = studio.context.transfer_inputs
     ratios, _ = fapu_ratios(face.fapu, reference, units, 84)
     assert ratios[fdps.index("8.3"), 0] == pytest.approx(face.fapu.MW0 / reference.MW0)
     field = face.expression_transfer.field
@@ -118,7 +119,7 @@ def run(capsys, *args):
 @pytest.fixture(scope="module")
 def face_file(face, tmp_path_factory):
     folder = tmp_path_factory.mktemp("mixface")
-    face.save(folder, ("fdp",))
+    write_face_files(face, folder, ("fdp",))
     return folder / f"{face.name}.fdp.json"
 
 

@@ -10,9 +10,11 @@ import pytest
 from studio.animation.animate import FaceAnimator
 from studio.animation.checks import CollisionChecker
 from studio.animation.faps import EXPRESSIONS, FapFrame, check_frame, load_faps, load_visemes
-from studio.animation.trajectory import Trajectory, parse_trajectory, read_trajectory, write_trajectory
+from studio.animation.trajectory import Trajectory
+from studio.formats.trajectory_file import parse_trajectory, read_trajectory, write_trajectory
 from studio.base.errors import DataFileError, StudioError
-from studio.formats.fap_file import FapTrack, fap_text, parse_fap, read_fap, write_fap
+from studio.animation.track import FapTrack
+from studio.formats.fap_file import fap_text, parse_fap, read_fap, write_fap
 
 
 @pytest.fixture(scope="module")

@@ -19,11 +19,12 @@ from studio.base.errors import DataFileError, StudioError
 from studio.generators.identikit import IdentikitRequest, IdentikitSpace, check_request, solve_identikit
 from studio.generators.identikit_rules import load_identikit_rules, parse_identikit_rules
 from studio.formats.fdp_file import read_fdp_file, write_fdp_file
-from studio.formats.mesh_export import vertex_colors
+from studio.generic.painting import appearance_colors
 from studio.base.paths import rules_dir
 from studio.population.measures import load_measures
 from studio.population.pca import fit_fdp_model
 from studio.generic.appearance import Appearance
+from studio.formats.face_files import read_face
 
 #: The accuracy the identikit promises: a met slider is within this share of its population range.
 ACCURACY = 0.02
@@ -176,7 +177,7 @@ def test_empty_request_gives_the_mean_face(studio, space):
     assert result.mahalanobis == 0.0 and result.ok and result.source == "solver"
     np.testing.assert_allclose(result.points, studio.model.mean, atol=0.05)  # only the rigid parts move
     face = studio.identikit()
-    assert face.generator["unmet"] == [] and face.generator["requests"] == {"values": {}, "categories": {}}
+    assert face.provenance.unmet == () and face.provenance.to_dict()["requests"] == {"values": {}, "categories": {}}
     assert face.mahalanobis < 1e-3
     np.testing.assert_array_equal(face.fdps, result.points)
 
@@ -217,14 +218,14 @@ def test_every_shape_combination_is_met(studio, space, face_shape, chin_shape):
     face = studio.identikit(categories={"face_shape": face_shape, "chin_shape": chin_shape})
     assert space.label(face.fdps, "face_shape") == face_shape
     assert space.label(face.fdps, "chin_shape") == chin_shape
-    assert face.generator["unmet"] == []
+    assert face.provenance.unmet == ()
     assert face.mahalanobis <= np.percentile(space.database_mahalanobis, 90)
 
 
 def test_shapes_and_sliders_together(studio, space):
     face = studio.identikit(positions={"nose_length": 70.0, "mouth_width": 25.0},
                             categories={"face_shape": "heart", "chin_shape": "pointed"})
-    assert face.generator["unmet"] == []
+    assert face.provenance.unmet == ()
     assert position_of(space, face.fdps, "nose_length") == pytest.approx(70.0, abs=100 * ACCURACY)
     assert position_of(space, face.fdps, "mouth_width") == pytest.approx(25.0, abs=100 * ACCURACY)
     assert space.label(face.fdps, "face_shape") == "heart" and space.label(face.fdps, "chin_shape") == "pointed"
@@ -234,7 +235,7 @@ def test_contradictory_requests_give_a_face_and_say_what_is_unmet(studio, space)
     face = studio.identikit(positions=CONTRADICTION)
     assert np.isfinite(face.fdps).all()
     assert face.mahalanobis <= max(IDENTIKIT_MAX_MAHALANOBIS, float(space.database_mahalanobis.max())) + 1e-6
-    unmet = face.generator["unmet"]
+    unmet = [u.to_dict() for u in face.provenance.unmet]
     assert unmet, "these requests cannot all be met"
     assert len(unmet) < len(CONTRADICTION)  # the rest are met
     for miss in unmet:
@@ -256,7 +257,7 @@ def test_unmet_requests_are_kept_in_the_fdp_file(studio, tmp_path):
     (path,) = face.save(tmp_path / "odd", formats=("fdp",))
     doc = read_fdp_file(path)
     assert doc.generator["name"] == "identikit"
-    assert doc.generator["unmet"] == face.generator["unmet"] and doc.generator["unmet"]
+    assert doc.generator["unmet"] == face.provenance.to_dict()["unmet"] and doc.generator["unmet"]
     assert set(doc.generator["requests"]["values"]) == set(CONTRADICTION)
 
 
@@ -364,7 +365,7 @@ def test_settings_accept_positions_values_and_units(studio, space):
     by_unit = studio.identikit_from_settings({"nose_length": f" {value:.6f}mm "})
     for face in (by_position, by_value, by_unit):
         assert position_of(space, face.fdps, "nose_length") == pytest.approx(40.0, abs=0.5)
-        assert face.generator["unmet"] == []
+        assert face.provenance.unmet == ()
     look = studio.identikit_from_settings({"skin_tone": "tan", "eye_color": "green", "eyebrow_thickness": "1.5"})
     rules = studio.identikit_rules.appearance
     assert look.appearance.skin_color == rules.skin("tan").color
@@ -387,9 +388,9 @@ def test_appearance_changes_the_vertex_colours(studio):
     mesh = studio.mesh
     skin = mesh.group_indices(("face",))
     eyes = mesh.group_indices(("iris_left", "iris_right"))
-    base = vertex_colors(mesh, studio.appearance())
-    darker = vertex_colors(mesh, studio.appearance(skin_tone="deep"))
-    green = vertex_colors(mesh, studio.appearance(eye_color="green"))
+    base = appearance_colors(mesh, studio.appearance())
+    darker = appearance_colors(mesh, studio.appearance(skin_tone="deep"))
+    green = appearance_colors(mesh, studio.appearance(eye_color="green"))
     luma = np.array([0.2126, 0.7152, 0.0722])
     assert (darker[skin] @ luma).mean() < 0.6 * (base[skin] @ luma).mean()
     np.testing.assert_array_equal(darker[eyes], base[eyes])
@@ -400,7 +401,7 @@ def test_appearance_changes_the_vertex_colours(studio):
 @pytest.mark.render
 def test_appearance_changes_the_rendered_face(studio):
     face = studio.identikit(positions={"nose_length": 60.0}, appearance=studio.appearance())
-    other = studio.face_from_fdps(face.fdps, face.generator,
+    other = studio.face_from_fdps(face.fdps, face.provenance,
                                   appearance=studio.appearance(skin_tone="deep", eye_color="dark_brown"))
     a = np.asarray(face.render("front", 128)).astype(int)
     b = np.asarray(other.render("front", 128)).astype(int)
@@ -412,15 +413,15 @@ def test_appearance_changes_the_rendered_face(studio):
 def test_fdp_file_keeps_the_appearance(studio, tmp_path):
     look = studio.appearance(skin_tone="olive", eye_color="hazel", eyebrow_thickness=0.4)
     face = studio.identikit(categories={"face_shape": "round"}, appearance=look, name="look")
-    path = write_fdp_file(tmp_path / "look.fdp.json", face.fdps, face.generator, face.measures, face.appearance)
+    path = write_fdp_file(tmp_path / "look.fdp.json", face.fdps, face.provenance.to_dict(), face.measures, face.appearance)
     doc = read_fdp_file(path)
     assert doc.appearance == look
     assert json.loads(path.read_text())["appearance"]["skin_tone"] == "olive"
-    again = studio.load_face(path)
+    again = read_face(path, studio.context)
     assert again.appearance == look
     np.testing.assert_allclose(again.fdps, face.fdps, atol=1e-4)
     # a face without appearance choices writes no appearance
-    plain = write_fdp_file(tmp_path / "plain.fdp.json", face.fdps, face.generator, appearance=Appearance())
+    plain = write_fdp_file(tmp_path / "plain.fdp.json", face.fdps, face.provenance.to_dict(), appearance=Appearance())
     assert "appearance" not in json.loads(plain.read_text())
     assert read_fdp_file(plain).appearance is None
 

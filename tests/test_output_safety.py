@@ -13,7 +13,8 @@ import pytest
 from studio import cli
 from studio.base.atomic import TEMP_PREFIX
 from studio.formats.fdp_file import write_fdp_file
-from studio.base.output import MARKER, OutputFile, OutputFolder, check_name
+from studio.base.checks import check_name
+from studio.base.output import MARKER, OutputFile, OutputFolder
 from studio.base.errors import StudioError
 from studio.base.paths import data_root
 
@@ -202,14 +203,19 @@ def test_identikit_name_is_a_file_name_not_a_path(capsys, tmp_path, monkeypatch)
 
 
 def test_failed_run_leaves_nothing_not_even_parents(capsys, tmp_path, face_file, monkeypatch):
-    import studio.face as face_module
+    import studio.formats.face_files as face_files
     import studio.formats.mesh_export as mesh_export
+
+    real = face_files.write_bytes_atomic
 
     def failing(path, *a, **k):
         Path(path).write_bytes(b"half")
         raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(face_module, "write_ply", failing)
+    def failing_ply(path, data):
+        return failing(path) if Path(path).suffix == ".ply" else real(path, data)
+
+    monkeypatch.setattr(face_files, "write_bytes_atomic", failing_ply)
     monkeypatch.setattr(mesh_export, "write_ply", failing)
     code, _, err = run_cli(capsys, "calibrate", face_file, "--formats", "ply", "--out", tmp_path / "a" / "b" / "c")
     assert code == 2 and "No space left" in err

@@ -159,7 +159,10 @@ def test_photo_texture_is_baked_and_exported(capsys, rendered, tmp_path, studio)
     doc = json.loads(glb[20:20 + length])
     assert doc.get("images") and doc.get("textures")
     # the baked skin looks like the rendered face: its well-seen texels have the render's skin colours
-    made, result = studio.photo(image, landmarks=pts)
+    from studio.jobs.photo import read_photo_inputs
+
+    inputs = read_photo_inputs(image, pts)
+    made, result = studio.photo(inputs.photo, **inputs.arguments())
     from studio.photo.texture import bake, uv_raster
 
     posed = studio.mesh.identity_vertices(result.fit.identity) + np.tensordot(

@@ -24,7 +24,7 @@ from studio.formats.fdp_file import read_fdp_file
 from studio.photo import detect
 from studio.photo.image import Photo
 from studio.formats.landmark_file import pts_text
-from studio.photo.pipeline import NME_REFUSE, NME_WARN, check_plausible, fit_photo, turn_deg
+from studio.generators.photo import NME_REFUSE, NME_WARN, check_plausible, fit_photo, turn_deg
 from studio.photo.synthetic import rotation_yaw_pitch, synthetic_face
 
 from test_photo_cli import needs_detector  # the detector, or a skip (CI requires it)
@@ -157,7 +157,7 @@ def test_the_app_survives_a_detector_crash(rendered, monkeypatch):
         with pytest.raises(StudioError, match="the landmark detector crashed on this photo"):
             state.photo_face(data, "crash.jpg", None, None, 0)
     face, result = state.photo_face(data, "crash.jpg", None, None, 0)  # the failure was not cached
-    assert result.landmark_source == "mediapipe" and face.generator["name"] == "photo"
+    assert result.landmark_source == "mediapipe" and face.provenance.kind == "photo"
 
 
 @pytest.mark.render

@@ -75,7 +75,7 @@ def test_sequences_from_another_thread_and_after_closing(posed):
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(view="top"), "view must be one of"),
-    (dict(size=8), "size must be an integer"),
+    (dict(size=8), "size must be a whole number of pixels from 16"),
     (dict(brow_thickness=9), "brow_thickness"),
 ])
 def test_bad_sequence_arguments(kwargs, message):

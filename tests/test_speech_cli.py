@@ -9,6 +9,8 @@ import pytest
 
 from studio.cli import main
 from studio.formats.fap_file import read_fap
+from studio.formats.face_files import write_face_files
+from studio.formats.face_files import read_face
 
 from test_speech import needs_espeak
 
@@ -25,7 +27,7 @@ def run(capsys, *args):
 def face_file(studio, tmp_path_factory):
     face = studio.random_faces(1, seed=4, sigma=2.0)[0]
     folder = tmp_path_factory.mktemp("speaker")
-    face.save(folder, ("fdp",))
+    write_face_files(face, folder, ("fdp",))
     return folder / f"{face.name}.fdp.json"
 
 
@@ -93,7 +95,7 @@ def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
     from studio.speech.phonemes import load_phoneme_table
     from studio.speech.tts import synthesize
 
-    face = studio.load_face(face_file)
+    face = read_face(face_file, studio.context)
     an, fdps = face.animator, studio.feature_points
     table = load_phoneme_table()
     s = synthesize("Papa bought a map. Bob may be mobile. Father parks the car.", "en-us")
@@ -130,7 +132,7 @@ def test_ten_thousand_characters_stream_to_an_mp4(studio, tmp_path, face_file, m
     every frame passes through the progress bar, and the streams keep time."""
     import studio.formats.video as video
     from studio.animation.faps import FapAnimator
-    from studio.speech.clip import write_speech
+    from studio.jobs.speak import write_speech
 
     sentence = "The quick brown fox jumps over the lazy dog, and papa bought a map of the moon. "
     text = (sentence * (10_000 // len(sentence) + 1))[:10_000]

@@ -12,7 +12,7 @@ from typing import Iterator
 import numpy as np
 
 from ..base.errors import StudioError
-from ..formats.fap_file import FapTrack
+from .track import FapTrack
 from .faps import FapAnimator, FapFrame, check_frame, expression_number, viseme_number
 from .rig import FaceRig, RigState
 

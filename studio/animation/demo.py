@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..formats.fap_file import FapTrack
+from .track import FapTrack
 
 FPS = 25.0
 

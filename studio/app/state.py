@@ -25,8 +25,9 @@ from dataclasses import dataclass
 import streamlit as st
 
 from ..face import Face
-from ..formats.fdp_file import fdp_bytes, parse_fdp_bytes
-from ..formats.mesh_export import glb_bytes, obj_files, ply_bytes
+from ..formats.face_files import FACE_FORMATS, face_files
+from ..formats.face_files import face_from_upload as face_from_bytes
+from ..generators.provenance import CaricatureProvenance, IdentikitProvenance, PhotoProvenance, RandomProvenance
 from ..generic.appearance import Appearance
 from ..studio import Studio
 
@@ -234,10 +235,13 @@ def photo_face(data: bytes, name: str, landmarks: bytes | None, landmarks_name: 
                profile: bytes | None = None, profile_landmarks: bytes | None = None,
                profile_landmarks_name: str | None = None):
     """A face from uploaded bytes (cached by their content: a rerun does not refit)."""
-    return studio().photo(data, landmarks=landmarks, face=None if landmarks is not None else face,
-                          name="".join(c for c in name.split(".")[0] if c.isalnum() or c in "-_") or "photo",
-                          landmarks_name=landmarks_name, profile=profile, profile_landmarks=profile_landmarks,
-                          profile_landmarks_name=profile_landmarks_name)
+    from ..jobs.photo import read_photo_inputs
+
+    stem = "".join(c for c in name.split(".")[0] if c.isalnum() or c in "-_") or "photo"
+    inputs = read_photo_inputs(data, landmarks, profile, profile_landmarks, name=stem, landmarks_name=landmarks_name,
+                               profile_landmarks_name=profile_landmarks_name)
+    return studio().photo(inputs.photo, face=None if landmarks is not None else face, name=stem,
+                          **inputs.arguments())
 
 
 def current_face() -> Face | None:
@@ -252,7 +256,7 @@ def fingerprint(face: Face) -> str:
     """What a face's mesh, pictures and files depend on, as a cache key (Streamlit
     does not hash a face object: cached functions take it as ``_face`` beside this)."""
     h = hashlib.sha256(face.fdps.tobytes())
-    h.update(repr((face.appearance, sorted(map(str, face.generator.items())))).encode())
+    h.update(repr((face.appearance, face.provenance.to_dict())).encode())
     if face.texture is not None:
         h.update(face.texture.tobytes())
     return h.hexdigest()
@@ -260,20 +264,18 @@ def fingerprint(face: Face) -> str:
 
 def describe(face: Face) -> str:
     """One line on where a face came from."""
-    g = face.generator
-    kind = g.get("name", "face")
-    if kind == "random":
-        return f"random face {g.get('index')} of seed {g.get('seed')} (±{g.get('sigma'):g} SD)"
-    if kind == "photo":
-        return f"photo face from {g.get('photo')} ({g.get('landmarks')} landmarks)"
-    if kind == "caricature":
-        how = "difference from the mean" if g.get("mode") == "difference" else "proportions"
-        return f"caricature ×{g.get('factor'):g} ({how}) of {g.get('source', {}).get('name')}"
-    if kind == "identikit":
-        n = len(g.get("requests", {}).get("values", {})) + len(g.get("requests", {}).get("categories", {}))
-        unmet = len(g.get("unmet", []))
-        return f"identikit face from {n} request(s)" + (f", {unmet} unmet" if unmet else "")
-    return f"{kind} face"
+    g = face.provenance
+    if isinstance(g, RandomProvenance):
+        return f"random face {g.index} of seed {g.seed} (±{g.sigma:g} SD)"
+    if isinstance(g, PhotoProvenance):
+        return f"photo face from {g.photo} ({g.landmarks} landmarks)"
+    if isinstance(g, CaricatureProvenance):
+        how = "difference from the mean" if g.mode == "difference" else "proportions"
+        return f"caricature ×{g.factor:g} ({how}) of {g.source_name}"
+    if isinstance(g, IdentikitProvenance):
+        unmet = len(g.unmet)
+        return f"identikit face from {g.requests} request(s)" + (f", {unmet} unmet" if unmet else "")
+    return f"{g.name or 'face'} face"
 
 
 @dataclass(frozen=True)
@@ -290,20 +292,16 @@ class Downloads:
 def downloads(face: Face, name: str) -> Downloads:
     """The face's FDP file, OBJ+MTL (zipped, with the skin texture of a photo face), GLB, PLY
     and PNG picture."""
-    mesh = face.studio.mesh
-    fdp = fdp_bytes(face.fdps, face.generator, face.measures, face.appearance)
+    files = face_files(face, FACE_FORMATS, 512, name=name)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for file_name, data in obj_files(name, face.vertices, mesh, face.appearance, face.texture).items():
-            z.writestr(file_name, data)
-    png = io.BytesIO()
-    face.panel(512).save(png, format="PNG")
-    return Downloads(fdp, buf.getvalue(), glb_bytes(face.vertices, mesh, face.appearance, face.texture),
-                     ply_bytes(face.vertices, mesh, face.appearance), png.getvalue())
+        for file_name in (f"{name}.obj", f"{name}.mtl", f"{name}_skin.png"):
+            if file_name in files:
+                z.writestr(file_name, files[file_name])
+    return Downloads(files[f"{name}.fdp.json"], buf.getvalue(), files[f"{name}.glb"], files[f"{name}.ply"],
+                     files[f"{name}.png"])
 
 
 def face_from_upload(data: bytes, file_name: str) -> Face:
     """A face from an uploaded FDP file; StudioError names what is wrong."""
-    parsed = parse_fdp_bytes(data, where=file_name)
-    stem = "".join(c for c in file_name.split(".")[0] if c.isalnum() or c in "-_")[:64] or "face"
-    return studio().face_from_fdps(parsed.points, parsed.generator, name=stem, appearance=parsed.appearance)
+    return face_from_bytes(data, file_name, studio().context)

@@ -46,28 +46,6 @@ MARKER_FORMAT = "face-studio-output"
 MARKER_VERSION = 1
 #: A marker lists a few thousand files at most: anything larger is not one.
 MARKER_MAX_BYTES = 64 << 20
-#: Longest file-name stem a user may give (leaves room for suffixes in 255 bytes).
-MAX_NAME = 64
-
-
-def check_name(name, what: str = "file name") -> str:
-    """A file-name stem from the user: 1 to 64 letters, digits, ``-`` or ``_``
-    (never a path: no separators, no dots, no spaces)."""
-    if not isinstance(name, str):
-        raise StudioError(f"{what}: expected text, not {type(name).__name__}")
-    if not name or len(name) > MAX_NAME or not all(c.isalnum() or c in "-_" for c in name):
-        raise StudioError(f"{what} {name[:80]!r}: use 1 to {MAX_NAME} letters, digits, '-' or '_' "
-                          f"(a file name, not a path)")
-    return name
-
-
-def clean_stem(text: str, default: str) -> str:
-    """A file-name stem made from a name the user did not choose for it (an
-    uploaded file's): unsafe characters dropped, at most 64 characters."""
-    stem = "".join(c for c in str(text).split(".")[0] if c.isalnum() or c in "-_")[:MAX_NAME]
-    return stem or default
-
-
 def _path_text(path, what: str) -> Path:
     text = os.fspath(path) if isinstance(path, (str, os.PathLike)) else None
     if not isinstance(text, str) or not text.strip():

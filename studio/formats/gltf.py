@@ -19,7 +19,8 @@ from typing import Iterable
 import numpy as np
 
 from ..base.atomic import write_bytes_atomic
-from .mesh_export import GLB_SCALE, TEXTURED_MATERIAL, png_bytes, vertex_colors
+from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
+from .mesh_export import GLB_SCALE, png_bytes
 from ..generic.appearance import load_materials, srgb_to_linear
 from ..animation.rig import RigState
 
@@ -173,7 +174,7 @@ def _primitives(b: _Builder, rest: np.ndarray, mesh, fields: np.ndarray, appeara
         The document's images, textures and samplers (empty without a texture).
     """
     styles, _ = load_materials()
-    colors = vertex_colors(mesh, appearance)
+    colors = appearance_colors(mesh, appearance)
     origin = np.zeros(3) if origin is None else origin
     gl_materials, primitives, extra = [], [], {}
     tris, tmat, uv_tris = mesh.triangles, mesh.triangle_material, mesh.triangle_uvs

@@ -17,15 +17,13 @@ import numpy as np
 
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from ..generic.appearance import Appearance, load_materials, srgb_to_linear
-from ..generic.painting import SKIN_MATERIALS
+from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors
 from ..base.atomic import write_bytes_atomic
 
 #: glTF's unit is the metre.
 GLB_SCALE = 1e-3
 
 
-#: the material a photo texture covers (the ICT face skin, UV tile [0, 1]²)
-TEXTURED_MATERIAL = "M_Face"
 
 def _fmt_rows(prefix: str, values: np.ndarray, fmt: str) -> str:
     if not len(values):
@@ -118,25 +116,6 @@ def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None =
             for name, data in obj_files(path.stem, vertices, mesh, appearance, texture).items()]
 
 
-def vertex_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np.ndarray:
-    """(V, 3) sRGB colour per vertex: materials, painted eyes, brows and mouth."""
-    from ..generic.feature_points import load_feature_points
-    from ..generic.painting import vertex_colors as painted
-
-    a = appearance or Appearance()
-    # painted on the generic face, so one look's colours serve every face (a crowd's thousands)
-    key = (id(mesh), None if a.skin_color is None else tuple(map(float, a.skin_color)),
-           None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
-    cached = _COLORS.get(key)
-    if cached is None or cached[0] is not mesh:
-        if len(_COLORS) > 64:
-            _COLORS.clear()
-        cached = _COLORS[key] = (mesh, painted(mesh, load_feature_points(), a.skin_color, a.iris_color,
-                                               a.eyebrow_thickness))
-    return cached[1].copy()
-
-
-_COLORS: dict[tuple, tuple] = {}
 
 
 _PARTS: dict[int, tuple] = {}
@@ -173,7 +152,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
 
     mesh = mesh or load_generic_mesh()
     styles, _ = load_materials()
-    colors = vertex_colors(mesh, appearance)
+    colors = appearance_colors(mesh, appearance)
     scene = trimesh.Scene()
     for name, uniq, local_faces in _material_parts(mesh):
         style = styles.get(name)
@@ -211,7 +190,7 @@ def write_glb(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None =
 def ply_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None) -> bytes:
     """Binary PLY: all vertices in generic order, triangles, sRGB vertex colours."""
     mesh = mesh or load_generic_mesh()
-    colors = (vertex_colors(mesh, appearance) * 255).round().astype(np.uint8)
+    colors = (appearance_colors(mesh, appearance) * 255).round().astype(np.uint8)
     v = _clean(vertices, 4).astype(np.float32)
     t = mesh.triangles.astype(np.int32)
     header = "\n".join([

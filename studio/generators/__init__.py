@@ -1,1 +1,3 @@
-"""Generators of FDP sets: random (this release); identikit and photo come next."""
+"""Generators of FDP sets, each with its typed provenance (:mod:`.provenance`):
+random faces (:mod:`.random`), the identikit (:mod:`.identikit`), caricatures
+(:mod:`.caricature`), faces from photos (:mod:`.photo`) and crowds (:mod:`.crowd`)."""

@@ -15,7 +15,7 @@ import numpy as np
 from ..calibration.rigid import RigidPart, rigid_consistent
 from ..generic.feature_points import FeaturePointSet
 from ..population.pca import FDPModel
-from ..population.sampling import check_seed, check_sigma
+from ..base.checks import check_seed, check_sigma
 
 
 def random_fdp_sets(model: FDPModel, seed: int, count: int, sigma: float, parts: tuple[RigidPart, ...],

@@ -12,7 +12,11 @@ from scipy.spatial import cKDTree
 
 from .feature_points import FeaturePointSet
 from .mesh import GenericMesh
-from .appearance import BrowStyle, CavityStyle, load_materials, load_paint, painted_eyes
+from .appearance import Appearance, BrowStyle, CavityStyle, load_materials, load_paint, painted_eyes
+
+#: the material a photo texture covers (the ICT face skin, UV tile [0, 1]²)
+TEXTURED_MATERIAL = "M_Face"
+
 
 #: Brow polylines (subject's left, right): inner corner, uppermost point, outer corner.
 BROWS = (("4.1", "4.3", "4.5"), ("4.2", "4.4", "4.6"))
@@ -111,3 +115,23 @@ def vertex_colors(mesh: GenericMesh, fdps: FeaturePointSet, skin_color=None, iri
     for ball, rgb in painted_eyes(mesh, fdps, iris_color).values():
         colors[ball] = rgb
     return colors
+
+
+def appearance_colors(mesh: GenericMesh, appearance: Appearance | None = None) -> np.ndarray:
+    """(V, 3) sRGB colour per vertex for a look: :func:`vertex_colors` of the generic face, cached."""
+    from .feature_points import load_feature_points
+
+    a = appearance or Appearance()
+    # painted on the generic face, so one look's colours serve every face (a crowd's thousands)
+    key = (id(mesh), None if a.skin_color is None else tuple(map(float, a.skin_color)),
+           None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
+    cached = _COLORS.get(key)
+    if cached is None or cached[0] is not mesh:
+        if len(_COLORS) > 64:
+            _COLORS.clear()
+        cached = _COLORS[key] = (mesh, vertex_colors(mesh, load_feature_points(), a.skin_color, a.iris_color,
+                                               a.eyebrow_thickness))
+    return cached[1].copy()
+
+
+_COLORS: dict[tuple, tuple] = {}

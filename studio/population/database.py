@@ -10,11 +10,9 @@ feature points are read off that head.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +22,8 @@ from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from .measures import MeasureSet, load_measures
-from .sampling import check_seed, check_sigma, truncated_normal_batch
+from ..base.checks import check_count, check_seed, check_sigma
+from .sampling import truncated_normal_batch
 
 log = logging.getLogger(__name__)
 
@@ -127,61 +126,6 @@ class FaceDatabase:
             cols[f"identity_{j:03d}"] = self.coefficients[:, j]
         return cols
 
-    def write(self, out_dir: str | Path) -> list[Path]:
-        """Write the database and its statistics into a folder.
-
-        Files: ``database.csv``, ``database.parquet``, ``measure_summary.csv``,
-        ``measure_summary.json``, ``measure_distributions.png``. Each file is
-        written to a temporary name and renamed, so none is ever partial.
-        """
-        import pyarrow as pa
-        import pyarrow.csv as pacsv
-        import pyarrow.parquet as pq
-
-        from ..base.atomic import atomic_path
-        from ..render.plots import measure_distributions
-
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        table = pa.table(self.columns())
-        meta = {"generator": "face-studio database", "seed": str(self.seed), "sigma": str(self.sigma),
-                "units": "mm (feature points and mm-measures)",
-                "axes": "+x subject's left, +y up, +z out of the face"}
-        table = table.replace_schema_metadata(meta)
-        written = []
-        with atomic_path(out / "database.csv") as tmp:
-            pacsv.write_csv(table, tmp)
-        written.append(out / "database.csv")
-        with atomic_path(out / "database.parquet") as tmp:
-            pq.write_table(table, tmp)
-        written.append(out / "database.parquet")
-        summary = self.summary()
-        with atomic_path(out / "measure_summary.json") as tmp:
-            Path(tmp).write_text(json.dumps({"format_version": 1, "faces": len(self), "seed": self.seed,
-                                             "sigma": self.sigma, "measures": summary}, indent=2) + "\n")
-        written.append(out / "measure_summary.json")
-        keys = list(summary[0])
-        with atomic_path(out / "measure_summary.csv") as tmp:
-            lines = [",".join(keys)] + [",".join(f"{r[k]:.4f}" if isinstance(r[k], float) else str(r[k]) for k in keys)
-                                        for r in summary]
-            Path(tmp).write_text("\n".join(lines) + "\n")
-        written.append(out / "measure_summary.csv")
-        with atomic_path(out / "measure_distributions.png") as tmp:
-            measure_distributions(self).save(tmp, format="PNG")
-        written.append(out / "measure_distributions.png")
-        return written
-
-
-def check_count(count, name: str = "count", maximum: int = MAX_DATABASE_SIZE) -> int:
-    """Validate a number of faces."""
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
-        raise StudioError(f"{name} must be a whole number, not {count!r}")
-    if count <= 0:
-        raise StudioError(f"{name} must be at least 1, not {count}")
-    if count > maximum:
-        raise StudioError(f"{name} {count} is more than the {maximum} this command makes at once")
-    return int(count)
-
 
 def build_database(count: int = DATABASE_SIZE, seed: int = DATABASE_SEED,
                    sigma: float = DATABASE_SIGMA) -> FaceDatabase:
@@ -200,7 +144,7 @@ def build_database(count: int = DATABASE_SIZE, seed: int = DATABASE_SEED,
     -------
     FaceDatabase
     """
-    count = check_count(count)
+    count = check_count(count, maximum=MAX_DATABASE_SIZE)
     if count < 2:
         raise StudioError("count must be at least 2 for a database")
     seed, sigma = check_seed(seed), check_sigma(sigma)

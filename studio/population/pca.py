@@ -20,7 +20,8 @@ import numpy as np
 from ..calibration.rigid import kabsch
 from ..base.constants import PCA_EXPLAINED_VARIANCE
 from ..base.errors import DataFileError, StudioError
-from .sampling import check_sigma, truncated_normal
+from ..base.checks import check_sigma
+from .sampling import truncated_normal
 
 MODEL_FORMAT = "face-studio-fdp-model"
 MODEL_FORMAT_VERSION = 1

@@ -10,27 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from ..base.errors import StudioError
-
-
-def check_sigma(sigma: float) -> float:
-    """Validate a truncation limit in standard deviations."""
-    try:
-        value = float(sigma)
-    except (TypeError, ValueError):
-        raise StudioError(f"sigma must be a number, not {sigma!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise StudioError(f"sigma must be a positive number of standard deviations, not {sigma!r}")
-    if value > 10:
-        raise StudioError(f"sigma {value:g} is beyond 10 standard deviations: faces would not be plausible")
-    return value
-
-
-def check_seed(seed: int) -> int:
-    """Validate a seed (a non-negative integer)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise StudioError(f"seed must be a non-negative integer, not {seed!r}")
-    return int(seed)
+from ..base.checks import check_seed, check_sigma
 
 
 def truncated_normal(seed: int, index: int, n: int, sigma: float) -> np.ndarray:

@@ -18,6 +18,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from ..base.checks import check_size
 from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
@@ -32,8 +33,8 @@ log = logging.getLogger(__name__)
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("PYGLET_HEADLESS", "true")
 
-#: Largest image side the renderer accepts, in pixels.
-MAX_SIZE = 4096
+#: Smallest side the renderer draws (library callers: thumbnails, tests); users get 64 and up.
+MIN_RENDER_SIZE = 16
 
 
 @dataclass(frozen=True)
@@ -248,7 +249,7 @@ class FaceRenderer:
         RenderResult
         """
         view = self._view(view)
-        self._check_size(size)
+        check_size(size, minimum=MIN_RENDER_SIZE)
         vertices = np.asarray(vertices, dtype=np.float64)
         if vertices.shape != (self._mesh.n_vertices, 3):
             raise StudioError(f"vertices must have shape ({self._mesh.n_vertices}, 3)")
@@ -301,7 +302,7 @@ class FaceRenderer:
         from .sequence import FrameSequence
 
         view = self._view(view)
-        self._check_size(size)
+        check_size(size, minimum=MIN_RENDER_SIZE)
         colors = self._check_look(brow_thickness, colors)
         g = self._geometry
         if colors is None:
@@ -346,11 +347,6 @@ class FaceRenderer:
         if colors.shape != (self._mesh.n_vertices, 3) or not np.isfinite(colors).all():
             raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
         return colors
-
-    @staticmethod
-    def _check_size(size) -> None:
-        if not isinstance(size, (int, np.integer)) or not 16 <= size <= MAX_SIZE:
-            raise StudioError(f"size must be an integer from 16 to {MAX_SIZE} pixels")
 
     # --- worker thread only -------------------------------------------------
     def _sequence_here(self, size: int, setup: dict):

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..base.constants import (AU_RADIANS, SPEECH_BLINK_CLOSE_S, SPEECH_BLINK_INTERVAL_S, SPEECH_BLINK_OPEN_S,
                          SPEECH_BLINK_UPPER_SHARE, SPEECH_HEAD_PERIOD_S, SPEECH_HEAD_SD_DEG)
-from ..formats.fap_file import FapTrack
+from ..animation.track import FapTrack
 from .coarticulation import mouth_track, segments
 from .phonemes import PhonemeTable, load_phoneme_table
 

@@ -38,7 +38,7 @@ def mesh_payload(face, vertices: np.ndarray | None = None) -> dict:
     """
     vertices = face.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
     a = face.appearance
-    triangles, normals, colors = face.studio.renderer.surface(vertices, a.skin_color, a.iris_color,
+    triangles, normals, colors = face.context.renderer.surface(vertices, a.skin_color, a.iris_color,
                                                               a.eyebrow_thickness)
     if face.texture is not None:  # a photo face: its texture, sampled at the vertices
         colors = np.rint(np.clip(face._textured_colors, 0, 1) * 255).astype(np.uint8)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import streamlit as st
 
 from ...base.errors import StudioError
-from ...face import check_name
+from ...base.checks import check_name
 from .. import state
 from ..widgets import face_preview
 

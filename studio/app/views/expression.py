@@ -67,7 +67,7 @@ def _arkit_vertices(face, fingerprint: str, weights: tuple) -> np.ndarray:
 
 def _glb(face, vertices: np.ndarray):
     """A deferred download (built on click, off the page's run): the face in this pose."""
-    return lambda: glb_bytes(vertices, face.studio.mesh, face.appearance, face.texture)
+    return lambda: glb_bytes(vertices, face.mesh, face.appearance, face.texture)
 
 
 def _blendshape_glb(face):

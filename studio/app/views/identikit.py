@@ -81,10 +81,10 @@ def page() -> None:
     # The preview is filled first: Streamlit sends elements as they are made,
     # so the new face reaches the browser before the widgets are redrawn.
     with preview:
-        unmet = face.generator.get("unmet", [])
+        unmet = face.provenance.unmet
         if unmet:
             st.warning("Requests this face could not meet (they conflict): " + "; ".join(
-                f"{u['request']} wanted {u['wanted']}, got {u['got']}" for u in unmet))
+                f"{u.request} wanted {u.wanted}, got {u.got}" for u in unmet))
         labels = ", ".join(f"{d.label.lower()} **{space.label(face.fdps, d.name)}**" for d in rules.descriptors)
         st.markdown(f"Classified as: {labels} · Mahalanobis distance from the mean face {face.mahalanobis:.2f}")
         # one rendered view keeps a slider change quick; the 3D view turns

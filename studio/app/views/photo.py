@@ -12,7 +12,7 @@ import streamlit as st
 
 from ...base.errors import StudioError
 from ...formats.landmark_file import pts_text
-from ...photo.pipeline import overlay
+from ...render.overlay import landmark_overlay
 from .. import state
 from ..landmark_editor import edited_landmarks, landmark_editor
 from ..widgets import face_preview
@@ -63,18 +63,18 @@ def page() -> None:
     if found > 1 and edits is None:
         st.selectbox("Face in the photo", range(found), key="ph_face",
                      format_func=lambda k: f"face {k}" + (" (largest, most frontal)" if k == 0 else ""))
-    g = face.generator
-    yaw, pitch, roll = g["yaw_pitch_roll_deg"]
-    source = "dragged in the app" if edits is not None else g["landmarks"]
-    st.markdown(f"Landmarks: **{source}** · fitted landmarks off by **{g['nme']:.3f}** of the eye "
+    g = face.provenance
+    yaw, pitch, roll = g.yaw_pitch_roll_deg
+    source = "dragged in the app" if edits is not None else g.landmarks
+    st.markdown(f"Landmarks: **{source}** · fitted landmarks off by **{g.nme:.3f}** of the eye "
                 f"distance · head turned {yaw:.0f}°, tilted {pitch:.0f}°, rolled {roll:.0f}°")
-    for doubt in result.warnings:  # a fit kept, but one to check (see photo/pipeline.py)
+    for doubt in result.warnings:  # a fit kept, but one to check (see generators/photo.py)
         st.warning(doubt)
     if result.profile is not None:
-        with st.expander(f"Profile: {g['profile']['landmarks']} landmarks, head turned "
-                         f"{g['profile']['yaw_pitch_roll_deg'][0]:.0f}°", expanded=False):
+        with st.expander(f"Profile: {g.profile.landmarks} landmarks, head turned "
+                         f"{g.profile.yaw_pitch_roll_deg[0]:.0f}°", expanded=False):
             picture = io.BytesIO()
-            overlay(result, 900, profile=True).save(picture, format="PNG")
+            landmark_overlay(result, 900, profile=True).save(picture, format="PNG")
             st.image(picture.getvalue(), caption="profile: green as found or given, red as fitted", width=420)
     left, right = st.columns([2, 3], gap="large")
     with left:

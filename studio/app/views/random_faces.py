@@ -39,8 +39,8 @@ _calibrator = ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-
 
 
 def _thumbnail_key(face: Face, count: int) -> tuple:
-    g = face.generator
-    return (int(g["seed"]), float(g["sigma"]), int(count), int(g["index"]))
+    g = face.provenance
+    return (int(g.seed), float(g.sigma), int(count), int(g.index))
 
 
 def _calibrate(face: Face) -> None:

@@ -51,7 +51,7 @@ KEEP = 4
 def _clip(face, fingerprint: str, text: str, voice: str, rate: int, expression: str | None, size: int
           ) -> tuple[bytes, bytes, str]:
     """The clip of a request, made once per session (with a progress bar)."""
-    from ...speech.clip import write_speech
+    from ...jobs.speak import write_speech
 
     clips = st.session_state.setdefault(CLIPS, {})
     key = (fingerprint, text, voice, rate, expression, size)

@@ -93,8 +93,8 @@ def make_shard(job: ShardJob) -> int:
 
     from ..calibration.rigid import rigid_consistent
     from ..base.atomic import write_bytes_atomic
-    from ..formats.fdp_file import fdp_bytes
-    from ..formats.mesh_export import glb_bytes
+    from ..formats.face_files import face_files
+    from ..generators.provenance import RandomProvenance
 
     studio = worker_studio()
     model = studio.model
@@ -108,15 +108,12 @@ def make_shard(job: ShardJob) -> int:
     measure_rows = []
     for face_id, candidate, z, p in zip(job.ids, job.candidates, job.scores, points):
         name = face_name(int(face_id))
-        generator = {"name": "random", "seed": job.seed, "index": int(candidate), "sigma": job.sigma,
-                     "crowd_id": int(face_id)}
-        face = studio.face_from_fdps(p, generator, name=name)
+        provenance = RandomProvenance(seed=job.seed, index=int(candidate), sigma=job.sigma, crowd_id=int(face_id))
+        face = studio.face_from_fdps(p, provenance, name=name)
         measures = face.measures
-        files = {}
-        if "fdp" in job.formats:
-            files["fdp"] = (f"{name}.fdp.json", fdp_bytes(face.fdps, generator, measures, face.appearance))
-        if "glb" in job.formats:
-            files["glb"] = (f"{name}.glb", glb_bytes(face.vertices, studio.mesh, face.appearance))
+        made = face_files(face, tuple(f for f in job.formats if f in ("fdp", "glb")))
+        files = {kind: (f"{name}{suffix}", made[f"{name}{suffix}"])
+                 for kind, suffix in (("fdp", ".fdp.json"), ("glb", ".glb")) if f"{name}{suffix}" in made}
         if "png" in job.formats:
             # drawn at twice the size without multisampling, then reduced: smoother
             # than 4x multisampling at the size itself, and faster

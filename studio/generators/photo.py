@@ -1,45 +1,28 @@
-"""Photo -> landmarks -> fitted model -> FDP set -> face, and what the
-``photo`` command writes beside the face: ``fit.json`` and an overlay picture.
+"""The photo generator: landmarks (detected or given) -> fitted ICT model ->
+FDP set, with the photo baked into the skin and a typed provenance.
 
-``fit.json`` (``format = "face-studio-photo-fit"``, ``format_version = 1``):
-
-- ``image``: file name, width and height in pixels;
-- ``camera``: ``model`` ("scaled-orthographic" or "perspective"), ``scale``
-  (pixels per millimetre at the model origin's depth), ``rotation`` (3x3,
-  model to camera: camera x right, y up, z towards the viewer),
-  ``translation`` (image position of the model origin, pixels),
-  ``focal_px`` (perspective only), ``yaw_pitch_roll_deg``;
-- ``landmarks``: the 68 detected or given landmarks, ``[x, y]`` pixels
-  (x right, y down, the top-left pixel's centre at (0, 0)), with their
-  ``source`` ("mediapipe", "file ...");
-- ``reprojected``: the fitted model's 68 landmarks in the same pixels;
-- ``nme``: mean distance between the two over the outer-eye-corner distance
-  (all 68 points, and the 51 points 17-67 without 60 and 64, plus 8);
-- ``identity``: the fitted ICT identity weights; ``expression``: the
-  non-zero ICT expression weights by name;
-- ``faces_found``: every detected face's box, best first, and which was used;
-- ``warnings``: one-line doubts about the fit (landmarks that fit a face
-  poorly, a head turned far from the camera); empty when there are none;
-- ``profile`` (only with a second photo): its ``image``, ``camera``,
-  ``landmarks`` (``null`` for points not seen), ``reprojected`` and
-  ``expression``, as above; the identity is shared.
+Arrays in, arrays out: the photo and landmark files are read by the jobs
+(:mod:`studio.jobs.photo`); what the ``photo`` command writes beside the
+face is :mod:`studio.formats.photo_fit` (``fit.json``) and
+:func:`studio.render.overlay.landmark_overlay`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from PIL import Image, ImageDraw
 
 from ..base.errors import StudioError
-from .detect import DetectedFace, detect_faces
-from .fit import FitView, LandmarkModel, PhotoFit, fit_views
-from .image import Photo
-from ..formats.landmark_file import check_landmarks
+from ..generic.appearance import Appearance
+from ..generic.mesh import GenericMesh
+from .provenance import PhotoProvenance, PhotoSide
+from ..photo.detect import DetectedFace, detect_faces
+from ..photo.fit import FitView, LandmarkModel, PhotoFit, fit_views
+from ..photo.image import Photo
+from ..photo.landmarks import check_landmarks
 
-FORMAT = "face-studio-photo-fit"
-FORMAT_VERSION = 1
 #: the NME points: 17-67 without the inner mouth corners 60 and 64, and the chin 8
 NME_POINTS = tuple(k for k in range(17, 68) if k not in (60, 64)) + (8,)
 
@@ -241,63 +224,34 @@ def fit_photo(model: LandmarkModel, fdps, photo: Photo, landmarks: np.ndarray | 
                        doubts)
 
 
-def fit_document(result: PhotoResult, expression_names: tuple[str, ...]) -> dict:
-    """The ``fit.json`` document (see the module docstring)."""
-    f = result.fit
-    w, h = result.photo.size
-    doc = {
-        "format": FORMAT, "format_version": FORMAT_VERSION,
-        "image": {"name": result.photo.name, "width": w, "height": h},
-        "camera": _camera_document(f),
-        "landmarks": {"source": result.landmark_source, "points": _pairs(f.landmarks)},
-        "reprojected": _pairs(f.reprojected),
-        "nme": {"all_68": round(result.nme(), 5), "points_17_67_and_8": round(result.nme(NME_POINTS), 5)},
-        "identity": [round(float(v), 5) for v in f.identity],
-        "expression": _expression_document(f, expression_names),
-        "faces_found": {"used": result.face_index,
-                        "boxes": [[round(float(v), 1) for v in d.box] for d in result.faces_found]},
-        "warnings": list(result.warnings),
-    }
+@dataclass(frozen=True)
+class PhotoFace:
+    """What the photo generator makes beside the FDP set (``PhotoResult.points``)."""
+
+    provenance: PhotoProvenance
+    appearance: Appearance
+    texture: np.ndarray | None  #: (S, S, 3) uint8, the photo in the skin's UV layout
+
+
+def photo_face(result: PhotoResult, mesh: GenericMesh, texture: bool = True) -> PhotoFace:
+    """The face's provenance, appearance and (with ``texture``) the photo baked
+    into the skin's UV layout; the rest of the head (back, ears, neck) in the
+    skin colour the photo shows."""
+    fit = result.fit
+    provenance = PhotoProvenance(photo=result.photo.name, landmarks=result.landmark_source, nme=round(result.nme(), 5),
+                                 yaw_pitch_roll_deg=tuple(round(v, 2) for v in fit.yaw_pitch_roll_deg),
+                                 fit_warnings=tuple(result.warnings))
     if result.profile is not None:
-        p, (pw, ph) = result.profile, result.profile_photo.size
-        doc["profile"] = {"image": {"name": result.profile_photo.name, "width": pw, "height": ph},
-                          "camera": _camera_document(p),
-                          "landmarks": {"source": result.profile_source, "points": _pairs(p.landmarks)},
-                          "reprojected": _pairs(p.reprojected),
-                          "expression": _expression_document(p, expression_names)}
-    return doc
+        provenance = dataclasses.replace(provenance, profile=PhotoSide(
+            result.profile_photo.name, result.profile_source,
+            tuple(round(v, 2) for v in result.profile.yaw_pitch_roll_deg)))
+    if not texture:
+        return PhotoFace(provenance, Appearance(), None)
+    from ..photo.texture import bake
 
-
-def _pairs(points: np.ndarray) -> list:
-    return [None if not np.isfinite(a) else [round(float(a), 3), round(float(b), 3)] for a, b in points]
-
-
-def _expression_document(f: PhotoFit, names: tuple[str, ...]) -> dict:
-    return {n: round(float(v), 4) for n, v in zip(names, f.expression) if v > 1e-4}
-
-
-def _camera_document(f: PhotoFit) -> dict:
-    camera = {"model": "perspective" if f.focal_px else "scaled-orthographic",
-              "scale": round(f.scale, 6), "rotation": np.round(f.rotation, 6).tolist(),
-              "translation": [round(float(v), 3) for v in f.translation],
-              "yaw_pitch_roll_deg": [round(v, 2) for v in f.yaw_pitch_roll_deg]}
-    if f.focal_px:
-        camera["focal_px"] = round(f.focal_px, 3)
-    return camera
-
-
-def overlay(result: PhotoResult, max_side: int = 1024, profile: bool = False) -> Image.Image:
-    """The photo (or the profile photo) with the landmarks (green) and the
-    fitted model's (red)."""
-    photo, fit = (result.profile_photo, result.profile) if profile else (result.photo, result.fit)
-    img = Image.fromarray(photo.pixels)
-    k = min(1.0, max_side / max(img.size))
-    if k < 1.0:
-        img = img.resize((round(img.width * k), round(img.height * k)), Image.LANCZOS)
-    draw = ImageDraw.Draw(img)
-    r = max(2.0, 0.006 * max(img.size))
-    seen = np.isfinite(fit.landmarks).all(axis=1)  # a profile's hidden points: neither drawn
-    for points, color in ((fit.landmarks, (40, 200, 60)), (fit.reprojected, (220, 40, 40))):
-        for x, y in (points[seen] + 0.5) * k - 0.5:
-            draw.ellipse((x - r, y - r, x + r, y + r), outline=color, width=2)
-    return img
+    posed = mesh.identity_vertices(fit.identity) + np.tensordot(
+        fit.expression.astype(np.float32), mesh.expression_deltas, axes=1)
+    baked, seen, skin = bake(mesh, posed, fit, result.photo.pixels)
+    appearance = Appearance(tuple(float(c) for c in skin), None, 1.0, (("skin_tone", "from photo"),))
+    return PhotoFace(dataclasses.replace(provenance, texture_from_photo=round(float((seen > 0.5).mean()), 4)),
+                     appearance, baked)

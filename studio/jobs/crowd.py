@@ -7,7 +7,7 @@ face id). The parts are the source of truth: a run that is killed at any
 moment and started again with the same arguments makes only the shards
 without a part, after removing the temporary files the killed run left,
 and ends with exactly ``count`` faces. Which faces they are is decided by
-:func:`~studio.crowd.plan.plan_crowd` before any worker starts, so the
+:func:`~studio.generators.crowd.plan_crowd` before any worker starts, so the
 crowd is the same whatever the number of workers.
 """
 
@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from ..base.constants import CROWD_SHARD_SIZE
+from ..base.checks import check_formats
 from ..base.errors import StudioError
 from ..base.atomic import TEMP_PREFIX, write_bytes_atomic
-from .plan import CrowdPlan, plan_crowd
-from .shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path, worker_studio
+from ..generators.crowd import CrowdPlan, plan_crowd
+from .crowd_shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, part_path, worker_studio
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +42,23 @@ IN_FLIGHT_PER_WORKER = 3
 #: software rasteriser (the workers themselves use the cores).
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "LP_NUM_THREADS": "1", "PYOPENGL_PLATFORM": "egl"}
+
+
+@dataclass(frozen=True)
+class CrowdRequest:
+    """A crowd of ``count`` distinct random faces in the folder ``out`` (see :func:`run_crowd`)."""
+
+    out: str | Path
+    count: int
+    seed: int = 0
+    sigma: float = 3.0
+    min_distance: float = 0.0
+    ranges: tuple[tuple[str, tuple[float, float]], ...] = ()  #: measure name, (low, high) in its unit
+    formats: tuple[str, ...] = ("fdp", "glb", "png")
+    scheduler: str | None = None
+    workers: int | None = None
+    shard_size: int = SHARD_SIZE
+    force: bool = False
 
 
 @dataclass(frozen=True)
@@ -58,11 +76,9 @@ class CrowdRun:
     making_s: float = 0.0  #: making the shards
 
 
-def check_formats(formats) -> tuple[str, ...]:
-    formats = tuple(dict.fromkeys(f.strip().lower() for f in formats if f.strip()))
-    unknown = [f for f in formats if f not in CROWD_FORMATS]
-    if unknown or not formats:
-        raise StudioError(f"crowd formats must be some of {', '.join(CROWD_FORMATS)}, not {', '.join(formats)}")
+def check_crowd_formats(formats) -> tuple[str, ...]:
+    """A crowd's per-face formats: some of :data:`CROWD_FORMATS`, always with ``fdp``."""
+    formats = check_formats(tuple(f.strip().lower() for f in formats), CROWD_FORMATS, "crowd formats")
     if "fdp" not in formats:
         raise StudioError("a crowd always writes its FDP files: include fdp in the formats")
     return formats
@@ -168,7 +184,7 @@ def plain_main():
     Worker processes are spawned, and a spawned child first re-runs the
     parent's main script. Under Streamlit (or its AppTest) that is a page
     script, which fails outside it; the workers need nothing from it (the
-    shard task is imported from :mod:`studio.crowd.shard`).
+    shard task is imported from :mod:`studio.jobs.crowd_shard`).
     """
     original = sys.modules.get("__main__")
     sys.modules["__main__"] = types.ModuleType("__main__")
@@ -192,7 +208,7 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
     out : path
         A new folder, or one holding this crowd (the run resumes it).
     count, seed, sigma, min_distance, ranges
-        As for :func:`~studio.crowd.plan.plan_crowd`.
+        As for :func:`~studio.generators.crowd.plan_crowd`.
     formats : sequence of str
         Per face: ``fdp`` (always), ``glb``, ``png`` (a 128² thumbnail).
     scheduler : str, optional
@@ -208,7 +224,7 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
         Make the crowd in a non-empty folder that holds no crowd (its other
         files are left alone).
     """
-    formats = check_formats(formats)
+    formats = check_crowd_formats(formats)
     if isinstance(shard_size, bool) or not isinstance(shard_size, int) or not 1 <= shard_size <= 100_000:
         raise StudioError("shard_size must be a whole number from 1 to 100,000")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 512):
@@ -332,7 +348,7 @@ def verify_crowd(out: str | Path) -> tuple[int, list[str]]:
     no temporary files. Returns (faces, problems)."""
     import pyarrow.parquet as pq
 
-    from .shard import sha256
+    from .crowd_shard import sha256
 
     out = Path(out)
     problems = []
@@ -358,3 +374,10 @@ def verify_crowd(out: str | Path) -> tuple[int, list[str]]:
     if leftovers:
         problems.append(f"{len(leftovers)} temporary files left, e.g. {leftovers[0]}")
     return len(ids), problems
+
+
+def run(studio, request: CrowdRequest, progress=None) -> CrowdRun:
+    """:func:`run_crowd` for a request."""
+    r = request
+    return run_crowd(studio, r.out, r.count, r.seed, r.sigma, r.min_distance, dict(r.ranges), r.formats, r.scheduler,
+                     r.workers, r.shard_size, progress=progress, force=r.force)

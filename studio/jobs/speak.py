@@ -1,4 +1,4 @@
-"""Speech clips: text -> audio and phonemes -> FAP track -> frames -> files.
+"""``face-studio speak``: text -> audio and phonemes -> FAP track -> frames -> files.
 
 One synthesis feeds every output asked for: an MP4 (H.264 + AAC audio), a
 GIF (no sound), a WAV, the ``.fap`` track and an animated GLB. Everything is
@@ -10,7 +10,6 @@ does not grow with the clip's length.
 from __future__ import annotations
 
 import contextlib
-import wave
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,13 +17,36 @@ import numpy as np
 
 from ..base.errors import StudioError
 from ..base.atomic import remove_tree
+from ..base.checks import MAX_CLIP_SIZE, check_size
 from ..base.output import OutputFile
+from ..face import Face
+from ..formats.face_files import read_face
+from ..formats.wav import write_wav
+from ..studio import Studio
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".wav", ".fap", ".glb")
 #: Longest speech a clip may hold, s: an hour of 30 fps video is about 45
 #: minutes of rendering at 512² on two cores (the 100,000-character limit on
 #: the text does not bound it: a character may take a second to say).
 MAX_SECONDS = 3600.0
+
+
+@dataclass(frozen=True)
+class SpeakRequest:
+    """The face of the FDP file ``face`` (or a face) saying ``text`` into each of ``outs``."""
+
+    face: str | Path | Face
+    text: str | bytes
+    outs: tuple[str | Path, ...]
+    voice: str = "en-us"
+    rate: float = 175
+    expression: str | None = None
+    fps: float = 30.0
+    size: int = 512
+    view: str = "front"
+    seed: int = 0
+    force: bool = False
+    max_seconds: float | None = None  #: default MAX_SECONDS
 
 
 @dataclass(frozen=True)
@@ -64,14 +86,6 @@ def check_outputs(outs, force: bool = False) -> tuple[OutputFile, ...]:
     return targets
 
 
-def write_wav(path: Path, audio: np.ndarray, sample_rate: int) -> None:
-    with wave.open(str(path), "wb") as w:
-        w.setnchannels(1)
-        w.setsampwidth(2)
-        w.setframerate(int(sample_rate))
-        w.writeframes(np.ascontiguousarray(audio, dtype="<i2").tobytes())
-
-
 def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: int = 175,
                  expression: str | None = None, fps: float = 30.0, size: int = 512, view: str = "front",
                  seed: int = 0, progress=None, force: bool = False, max_seconds: float = MAX_SECONDS) -> SpeechClip:
@@ -97,10 +111,9 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     All outputs appear together when every one is made, or none does.
     """
     from ..animation.faps import check_track, load_visemes
-    from ..animation.jobs import check_size
     from ..render.renderer import VIEWS
-    from .track import SpeechStyle, speech_track
-    from .tts import synthesize
+    from ..speech.track import SpeechStyle, speech_track
+    from ..speech.tts import synthesize
 
     targets = check_outputs(outs, force)
     paths = tuple(t.path for t in targets)
@@ -111,15 +124,13 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
         raise StudioError(f"fps must be a number, not {fps!r}") from None
     if not np.isfinite(fps) or not 1 <= fps <= 120:
         raise StudioError(f"fps must be 1 to 120, not {fps!r}")
-    check_size(size)
+    size = check_size(size, maximum=MAX_CLIP_SIZE)
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
     speech = synthesize(text, voice, rate_wpm)
     if speech.duration > max_seconds:
         raise StudioError(f"the text takes {speech.duration:.0f} s to say; a clip holds at most {max_seconds:g} s")
-    from ..face import Face
-
-    face = face_path if isinstance(face_path, Face) else studio.load_face(face_path)
+    face = face_path if isinstance(face_path, Face) else read_face(face_path, studio.context)
     track = speech_track(speech.phonemes, speech.sample_rate, speech.duration, fps, load_visemes(),
                          SpeechStyle(expression=held, seed=seed))
     check_track(track, "speech track")
@@ -151,9 +162,17 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
 
                 write_animated_glb(tmp, animator, states, fps, face.appearance)
             else:
-                from ..animation.jobs import write_clip_frames
+                from .animate import write_clip_frames
 
                 write_clip_frames(tmp, face, states, fps, view, size, progress, len(track),
                                   audio_path=wav if suffix == ".mp4" else None)
     written = list(paths)
     return SpeechClip(tuple(written), len(track), speech.duration, len(speech.phonemes))
+
+
+def run(studio: Studio, request: SpeakRequest, progress=None) -> SpeechClip:
+    """:func:`write_speech` for a request."""
+    r = request
+    return write_speech(studio, r.face, r.text, r.outs, r.voice, r.rate, r.expression, r.fps, r.size, r.view,
+                        r.seed, progress=progress, force=r.force,
+                        max_seconds=MAX_SECONDS if r.max_seconds is None else r.max_seconds)

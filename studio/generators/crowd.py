@@ -21,7 +21,8 @@ import numpy as np
 
 from ..base.constants import CROWD_DISTANCE_EDGE, CROWD_MAX_TRIES_PER_FACE, CROWD_PLAN_BATCH
 from ..base.errors import StudioError
-from ..population.sampling import check_seed, check_sigma, truncated_normal_batch
+from ..base.checks import check_seed, check_sigma
+from ..population.sampling import truncated_normal_batch
 
 BATCH = CROWD_PLAN_BATCH
 MAX_TRIES_PER_FACE = CROWD_MAX_TRIES_PER_FACE

@@ -1,0 +1,57 @@
+"""``face-studio blendshapes``: a face with its 52 ARKit blendshapes and 14
+visemes as glTF 2.0 morph targets (GLB, metres)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..base.output import OutputFile
+from ..face import Face
+from ..formats.face_files import read_face
+from ..studio import Studio
+
+
+@dataclass(frozen=True)
+class BlendshapesRequest:
+    face: str | Path | Face  #: an FDP file, or a face
+    out: str | Path  #: the .glb
+    force: bool = False
+
+
+@dataclass(frozen=True)
+class BlendshapesRun:
+    face: Face
+    path: Path
+    names: list[str]  #: the morph targets, in the file's order
+
+    @property
+    def arkit(self) -> int:
+        return sum(not n.startswith("viseme_") for n in self.names)
+
+    @property
+    def visemes(self) -> int:
+        return sum(n.startswith("viseme_") for n in self.names)
+
+
+def blendshape_bytes(face: Face) -> tuple[bytes, list[str]]:
+    """The GLB of a face with its blendshapes (the photo texture too where there
+    is one) and the morph targets' names."""
+    from ..animation.faps import viseme_phonemes
+    from ..formats.gltf import blendshape_glb_bytes
+
+    names, fields = face.blendshapes()
+    visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
+    data = blendshape_glb_bytes(face.vertices, face.mesh, names, fields, face.appearance, face.texture,
+                                extras={"visemePhonemes": visemes, "face": face.name})
+    return data, names
+
+
+def run(studio: Studio, request: BlendshapesRequest) -> BlendshapesRun:
+    """Write the GLB atomically; an existing file is replaced only with ``force``."""
+    target = OutputFile(request.out, request.force, suffixes=(".glb",), what="blendshapes output")  # before any work
+    face = request.face if isinstance(request.face, Face) else read_face(request.face, studio.context)
+    data, names = blendshape_bytes(face)
+    with target.writing() as tmp:
+        tmp.write_bytes(data)
+    return BlendshapesRun(face, target.path, names)

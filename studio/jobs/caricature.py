@@ -1,0 +1,62 @@
+"""``face-studio caricature``: a caricature (factor > 1) or anti-caricature (< 1) of a face."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..base.checks import check_formats, check_name, check_size
+from ..base.output import OutputFolder
+from ..face import Face
+from ..formats.face_files import FACE_FORMATS, read_face, write_face_files
+from ..generators.caricature import Caricature
+from ..studio import Studio
+
+
+@dataclass(frozen=True)
+class CaricatureRequest:
+    """A caricature of the face in the FDP file ``face`` into the folder ``out``."""
+
+    face: str | Path
+    out: str | Path
+    factor: float
+    top: int | None = None
+    proportions: tuple[str, ...] | None = None
+    name: str | None = None
+    formats: tuple[str, ...] = FACE_FORMATS
+    size: int = 512
+    force: bool = False
+
+
+@dataclass(frozen=True)
+class CaricatureRun:
+    source: Face
+    face: Face
+    caricature: Caricature
+    files: list[Path]
+
+
+def run(studio: Studio, request: CaricatureRequest) -> CaricatureRun:
+    """Make the caricature and write its files into ``out`` as a whole (a new,
+    empty or earlier ``caricature`` folder, or ``force``)."""
+    r = request
+    name = None if r.name is None else check_name(r.name, "--name")
+    formats = check_formats(r.formats, FACE_FORMATS)
+    size = check_size(r.size)
+    target = OutputFolder(r.out, "caricature", r.force)  # before any work
+    source = read_face(r.face, studio.context)
+    made, c = studio.caricature(source, r.factor, r.top, r.proportions, name=name)
+    with target.writing() as stage:
+        names = write_face_files(made, stage, formats, size)
+    return CaricatureRun(source, made, c, [target.path / n for n in names])
+
+
+def proportion_table(studio: Studio, face_path: str | Path) -> list[tuple[str, float, str]]:
+    """A face's proportions, most distinctive first: (name, z-score in SD, label)."""
+    face = read_face(face_path, studio.context)
+    stats = studio.proportion_stats
+    z = stats.z(face.fdps)
+    return [(stats.proportions.names[k], float(z[k]), stats.proportions.labels[k])
+            for k in np.argsort(-np.abs(z), kind="stable")]
