@@ -18,6 +18,7 @@ import itertools
 import numpy as np
 
 from studio.photo.detect import _binary_graph_workaround
+from studio.photo.landmark_maps import FORMAT as LANDMARK_MAP_FORMAT
 from studio.render.renderer import View
 from studio.studio import Studio
 
@@ -84,8 +85,7 @@ HEADER = """# MediaPipe Face Mesh (478 points with refined irises) -> the 68-poi
 # distance (points 36-45). Indices are 0-based; "left/right" follows the
 # 68-point scheme (points 0-16 run from the subject's right to left).
 
-format_version = 1
-"""
+""" + LANDMARK_MAP_FORMAT.header()
 
 
 def main() -> None:

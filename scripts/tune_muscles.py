@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from studio.animation.fit import CONTRACTION_RIDGE, UnitFitter, joint_state, load_action_units, scan_displacement  # noqa: E402
-from studio.animation.muscles import parse_muscles  # noqa: E402
+from studio.animation.muscles import FORMAT as MUSCLES_FORMAT, parse_muscles  # noqa: E402
 from studio.animation.rig import FaceRig, ridge_roots  # noqa: E402
 from studio.generic.feature_points import load_feature_points  # noqa: E402
 from studio.generic.mesh import load_generic_mesh  # noqa: E402
@@ -145,7 +145,7 @@ class Tuner:
 
 
 def write(doc, header: str) -> str:
-    out = [header.rstrip(), "", "format_version = 1", ""]
+    out = [header.rstrip(), "", MUSCLES_FORMAT.header()]
     order = ["name", "type", "mirror", "half", "tail", "head", "centre", "zone_deg", "falloff_start", "falloff_end",
              "rise_from", "slide", "radius_x_mm", "radius_y_mm", "protrude_mm", "pull_mm", "region", "stiffness", "note"]
     for entry in doc["muscle"]:
@@ -203,7 +203,7 @@ def main() -> None:
                     help="only rescale the pulls to the presets' strongest use (then run fit-muscles --write)")
     args = ap.parse_args()
     text = MUSCLES.read_text()
-    header = text[: text.index("format_version = 1")]
+    header = text[: text.index("\nformat = ")]  # the comments above the kind and version
     doc = tomllib.loads(text)
     if args.normalise:
         normalise(doc)

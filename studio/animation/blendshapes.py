@@ -19,13 +19,16 @@ import numpy as np
 
 from ..base.constants import TONGUE_JAW_OPEN, TONGUE_OUT_FADE_MM, TONGUE_OUT_PAST_LIPS_MM
 from ..base.errors import DataFileError
-from ..base.datafile import load_versioned_toml, named_tables
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, named_tables, table
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "arkit_blendshapes.toml"
 ARKIT_COUNT = 52
 #: The rig's actuator that makes ``tongueOut`` (FAP 45, thrust_tongue_tip).
 TONGUE_ACTUATOR = "tongue_tip_forward"
+#: The kind of ``generic_face/arkit_blendshapes.toml``.
+FORMAT = DataFormat("face-studio-arkit-blendshapes", 1, "the ARKit blendshapes from the ICT shapes", table(
+    shape=entries("name", "ict")))
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,8 @@ class ArkitShape:
     ict: tuple[str, ...]  #: ICT expression shapes summed; empty: not in the ICT model
 
 
-def parse_arkit_shapes(doc: dict, ict_names: tuple[str, ...], where: str = FILE_NAME) -> tuple[ArkitShape, ...]:
+def parse_arkit_shapes(doc: dict, ict_names: tuple[str, ...],
+                       where: str = f"generic_face/{FILE_NAME}") -> tuple[ArkitShape, ...]:
     """Validate the table against the ICT expression names."""
     out, seen = [], set()
     for label, name, e in named_tables(doc, "shape", where):
@@ -58,7 +62,8 @@ def load_arkit_shapes(path: str | None = None) -> tuple[ArkitShape, ...]:
     from ..generic.mesh import load_generic_mesh
 
     source = Path(path) if path else generic_face_dir() / FILE_NAME
-    return parse_arkit_shapes(load_versioned_toml(source), load_generic_mesh().expression_names, source.name)
+    return parse_arkit_shapes(load_versioned_toml(source, FORMAT), load_generic_mesh().expression_names,
+                              file_label(source))
 
 
 def arkit_deltas(expression_names: tuple[str, ...], expression_deltas: np.ndarray,

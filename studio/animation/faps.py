@@ -19,7 +19,8 @@ import numpy as np
 
 from ..base.constants import FAP_LIMIT_AU, FAP_LIMIT_UNITS
 from ..base.errors import DataFileError, StudioError
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import (DataFormat, check_keys, data_keys, entries, entry_where, file_label, load_versioned_toml,
+                             require, table)
 from ..base.paths import generic_face_dir
 from .bounded import bounded_lstsq
 from .rig import FaceRig, RigState, rotate_weighted
@@ -43,6 +44,18 @@ POINT_RIDGE = 0.05
 #: the lip's midpoints a little).
 IDLE_ROW_WEIGHT = 0.3
 
+#: The kind of ``generic_face/faps.toml``.
+FAPS_FORMAT = DataFormat("face-studio-faps", 1, "the MPEG-4 low-level FAPs", table(
+    fap=entries("name", "number", "unit", "bidirectional", "direction", "group", "points", "drive")))
+#: The kind of ``generic_face/visemes.toml``: a viseme's ``faps`` are keyed by
+#: low-level FAP number.
+VISEMES_FORMAT = DataFormat("face-studio-visemes", 1, "the MPEG-4 visemes", table(
+    viseme=entries("number", "phonemes", faps=table(*map(str, range(3, N_FAPS + 1))))))
+#: The kind of ``generic_face/expressions.toml``: an expression's ``units``
+#: are keyed by action unit (checked against the action units where mixed).
+EXPRESSIONS_FORMAT = DataFormat("face-studio-expressions", 1, "the MPEG-4 basic expressions", table(
+    expression=entries("name", "number", units=data_keys())))
+
 
 @dataclass(frozen=True)
 class FAPDef:
@@ -62,10 +75,11 @@ class FAPDef:
 def load_faps() -> tuple[FAPDef, ...]:
     """FAPs 3-68, in number order."""
     source = generic_face_dir() / "faps.toml"
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, FAPS_FORMAT)
+    label = file_label(source)
     out = []
     for k, e in enumerate(doc.get("fap", [])):
-        where = f"{source.name}: fap #{k + 1}"
+        where = f"{label}: fap #{k + 1}"
         f = FAPDef(number=require(e, "number", int, where), name=require(e, "name", str, where),
                    unit=require(e, "unit", str, where), bidirectional=bool(e.get("bidirectional", True)),
                    direction=require(e, "direction", str, where), group=require(e, "group", int, where),
@@ -74,27 +88,28 @@ def load_faps() -> tuple[FAPDef, ...]:
             raise DataFileError(f"{where}: bad unit, drive or direction")
         out.append(f)
     if [f.number for f in out] != list(range(3, N_FAPS + 1)):
-        raise DataFileError(f"{source.name}: FAPs 3..68 must all be listed, in order")
+        raise DataFileError(f"{label}: FAPs 3..68 must all be listed, in order")
     return tuple(out)
 
 
 @lru_cache(maxsize=1)
 def _viseme_table() -> dict[int, tuple[tuple[str, ...], np.ndarray]]:
     source = generic_face_dir() / "visemes.toml"
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, VISEMES_FORMAT)
+    label = file_label(source)
     out = {}
     for k, e in enumerate(doc.get("viseme", [])):
-        where = f"{source.name}: viseme #{k + 1}"
+        where = f"{label}: viseme #{k + 1}"
         number = require(e, "number", int, where)
         values = np.zeros(N_FAPS + 1)
+        # the keys are FAP numbers 3..68 (VISEMES_FORMAT checked them)
         for key, v in require(e, "faps", dict, where).items():
-            n = int(key)
-            if not 3 <= n <= N_FAPS:
-                raise DataFileError(f"{where}: FAP {n} is not a low-level FAP")
-            values[n] = float(v)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise DataFileError(f"{where}: FAP {key}'s value must be a number")
+            values[int(key)] = float(v)
         out[number] = (tuple(require(e, "phonemes", str, where).split()), values)
     if sorted(out) != list(range(1, VISEMES + 1)):
-        raise DataFileError(f"{source.name}: visemes 1..14 must all be defined")
+        raise DataFileError(f"{label}: visemes 1..14 must all be defined")
     return out
 
 
@@ -126,23 +141,40 @@ def viseme_number(name) -> int:
 def load_expression_units() -> dict[int, dict[str, float]]:
     """Expression number (1-6) -> action-unit weights."""
     source = generic_face_dir() / "expressions.toml"
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, EXPRESSIONS_FORMAT)
+    label = file_label(source)
     out = {}
     for k, e in enumerate(doc.get("expression", [])):
-        where = f"{source.name}: expression #{k + 1}"
+        where = f"{label}: expression #{k + 1}"
         out[require(e, "number", int, where)] = {str(a): float(w) for a, w in require(e, "units", dict, where).items()}
     if sorted(out) != list(range(1, 7)):
-        raise DataFileError(f"{source.name}: expressions 1..6 must all be defined")
+        raise DataFileError(f"{label}: expressions 1..6 must all be defined")
     return out
 
 
 @lru_cache(maxsize=1)
 def load_au_presets() -> dict[str, tuple[dict[str, float], dict[str, float]]]:
-    """Action unit -> (muscle contractions by name, joint values) of au_presets.toml."""
-    source = generic_face_dir() / "au_presets.toml"
-    doc = load_versioned_toml(source)
-    return {require(e, "au", str, source.name): (dict(e.get("contractions", {})), dict(e.get("joints", {})))
-            for e in doc.get("unit", [])}
+    """Action unit -> (muscle contractions by name, joint values) of au_presets.toml.
+
+    A contraction of a muscle the rig does not have is refused (it would be
+    dropped without a word when the presets are mixed).
+    """
+    from .fit import PRESETS_FILE, PRESETS_FORMAT
+    from .muscles import load_actuators, load_muscles
+
+    source = generic_face_dir() / PRESETS_FILE
+    doc = load_versioned_toml(source, PRESETS_FORMAT)
+    label = file_label(source)
+    muscles = tuple(m.name for m in load_muscles() + load_actuators())
+    out = {}
+    for e in doc.get("unit", []):
+        au = require(e, "au", str, label)
+        contractions, joints = e.get("contractions", {}), e.get("joints", {})
+        if not isinstance(contractions, dict) or not isinstance(joints, dict):
+            raise DataFileError(f"{entry_where(label, 'unit', au)}: contractions and joints must be tables")
+        check_keys(contractions, muscles, f"{entry_where(label, 'unit', au)}.contractions", "unknown muscle")
+        out[au] = (dict(contractions), dict(joints))
+    return out
 
 
 def expression_number(name: str) -> int:

@@ -20,7 +20,7 @@ from scipy.optimize import lsq_linear, minimize
 
 from ..base.errors import DataFileError
 from ..generic.mesh import load_generic_mesh
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, data_keys, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 from .rig import FaceRig, RigState
 
@@ -37,6 +37,13 @@ JOINTS = {
     "gaze_yaw": (-0.8, 0.8),
     "gaze_pitch": (-0.8, 0.8),
 }
+#: The kind of ``generic_face/action_units.toml``.
+UNITS_FORMAT = DataFormat("face-studio-action-units", 1, "the action units the ICT scans measure", table(
+    unit=entries("au", "name", "scans", "joints")))
+#: The kind of ``generic_face/au_presets.toml`` (written by :func:`presets_document`):
+#: the keys of ``contractions`` are muscle names, checked where the presets are read.
+PRESETS_FORMAT = DataFormat("face-studio-au-presets", 1, "the fitted action-unit presets", table(
+    unit=entries("au", "name", "residual", "scan_peak_mm", contractions=data_keys(), joints=table(*JOINTS))))
 #: Ridge weight that keeps contractions unnecessary to the fit at zero (mm^2
 #: per unit contraction^2 of a muscle of peak displacement RIDGE_REFERENCE_MM
 #: and stiffness 1; see FaceRig.activation_ridge).
@@ -66,11 +73,12 @@ class UnitFit:
 def load_action_units(path: str | None = None) -> tuple[ActionUnit, ...]:
     """The action units the ICT scans measure."""
     source = Path(path) if path else generic_face_dir() / UNITS_FILE
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, UNITS_FORMAT)
+    label = file_label(source)
     names = set(load_generic_mesh().expression_names)
     out = []
     for k, entry in enumerate(doc.get("unit", [])):
-        where = f"{source.name}: unit #{k + 1}"
+        where = f"{label}: unit #{k + 1}"
         au = require(entry, "au", str, where)
         scans = tuple(require(entry, "scans", list, where))
         bad = [str(s) for s in scans if not isinstance(s, str) or s not in names]
@@ -81,7 +89,7 @@ def load_action_units(path: str | None = None) -> tuple[ActionUnit, ...]:
             raise DataFileError(f"{where}: joints must be among {', '.join(JOINTS)}")
         out.append(ActionUnit(au=au, name=str(entry.get("name", au)), scans=scans, joints=tuple(joints)))
     if not out:
-        raise DataFileError(f"{source.name}: no [[unit]] tables")
+        raise DataFileError(f"{label}: no [[unit]] tables")
     return tuple(out)
 
 
@@ -178,8 +186,7 @@ def presets_document(fits: list[UnitFit], muscle_names: tuple[str, ...]) -> str:
         "# the scan, and the relative residual |d_muscle - d_scan| / |d_scan| over the",
         "# face region (ICT vertices 0-9408).",
         "",
-        "format_version = 1",
-        "",
+        PRESETS_FORMAT.header(),
     ]
     for f in fits:
         lines += ["[[unit]]", f'au = "{f.unit.au}"', f'name = "{f.unit.name}"',

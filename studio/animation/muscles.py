@@ -16,7 +16,8 @@ import numpy as np
 
 from ..base.errors import DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
-from ..base.datafile import load_versioned_toml, require
+from ..base import datafile
+from ..base.datafile import DataFormat, check_keys, entry_where, file_label, load_versioned_toml, require
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "muscles.toml"
@@ -25,6 +26,22 @@ TYPES = ("linear", "sphincter", "inflation")
 ACTUATOR_REGIONS = ("skin", "tongue")
 HALVES = ("both", "upper", "lower")
 REGIONS = ("upper", "lower", "all")
+
+#: An attachment point: a blend of feature points plus an offset.
+_ANCHOR = datafile.table("points", "weights", "offset_mm")
+#: Keys of every muscle, then those of linear muscles and of round ones
+#: (sphincters, inflations): a key of the other type is refused too.
+_COMMON_KEYS = ("name", "type", "mirror", "region", "pull_mm", "stiffness", "note")
+_LINEAR_KEYS = _COMMON_KEYS + ("tail", "head", "zone_deg", "falloff_start", "falloff_end", "rise_from", "slide")
+_ROUND_KEYS = _COMMON_KEYS + ("centre", "half", "radius_x_mm", "radius_y_mm", "protrude_mm")
+#: The kind of ``generic_face/muscles.toml``.
+FORMAT = DataFormat("face-studio-muscles", 1, "the generic face's muscles", datafile.table(
+    muscle=datafile.entries("name", *_LINEAR_KEYS[1:], *_ROUND_KEYS[len(_COMMON_KEYS):],
+                            tail=_ANCHOR, head=_ANCHOR, centre=_ANCHOR)))
+#: The kind of ``generic_face/actuators.toml``.
+ACTUATORS_FORMAT = DataFormat("face-studio-actuators", 1, "the generic face's non-muscle actuators", datafile.table(
+    actuator=datafile.entries("name", "type", "mirror", "direction", "radius_mm", "pull_mm", "region", "note",
+                              centre=_ANCHOR)))
 
 
 @dataclass(frozen=True)
@@ -117,7 +134,8 @@ def _number(entry, key, where, default=None, lo=None, hi=None) -> float:
     return value
 
 
-def parse_muscles(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> tuple[Muscle, ...]:
+def parse_muscles(doc: dict, fdps: FeaturePointSet,
+                  where: str = f"generic_face/{FILE_NAME}") -> tuple[Muscle, ...]:
     """Validate a parsed muscle document; mirrored muscles get left and right copies."""
     entries = doc.get("muscle")
     if not isinstance(entries, list) or not entries:
@@ -130,6 +148,9 @@ def parse_muscles(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> t
         kind = require(entry, "type", str, label)
         if kind not in TYPES:
             raise DataFileError(f"{label}: type must be one of {', '.join(TYPES)}")
+        # the file's keys are all known to some muscle type; each type reads only its own
+        check_keys(entry, _LINEAR_KEYS if kind == "linear" else _ROUND_KEYS, entry_where(where, "muscle", name),
+                   f"unknown key for a {kind} muscle")
         region = entry.get("region", "all")
         if region not in REGIONS:
             raise DataFileError(f"{label}: region must be one of {', '.join(REGIONS)}")
@@ -173,7 +194,7 @@ def parse_muscles(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> t
 def load_muscles(path: str | None = None) -> tuple[Muscle, ...]:
     """The muscles of ``generic_face/muscles.toml`` (mirrored ones as _left/_right)."""
     source = Path(path) if path else generic_face_dir() / FILE_NAME
-    return parse_muscles(load_versioned_toml(source), load_feature_points(), source.name)
+    return parse_muscles(load_versioned_toml(source, FORMAT), load_feature_points(), file_label(source))
 
 
 def _tangent(direction: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -284,7 +305,8 @@ def inflation_field(points: np.ndarray, normals: np.ndarray, centre: np.ndarray,
     return pull_mm * strength[:, None] * normals, strength
 
 
-def parse_actuators(doc: dict, fdps: FeaturePointSet, where: str = ACTUATORS_FILE) -> tuple[Muscle, ...]:
+def parse_actuators(doc: dict, fdps: FeaturePointSet,
+                     where: str = f"generic_face/{ACTUATORS_FILE}") -> tuple[Muscle, ...]:
     """Validate a parsed actuator document (``shift`` actuators)."""
     entries = doc.get("actuator", [])
     out: list[Muscle] = []
@@ -320,7 +342,8 @@ def parse_actuators(doc: dict, fdps: FeaturePointSet, where: str = ACTUATORS_FIL
 def load_actuators(path: str | None = None) -> tuple[Muscle, ...]:
     """The non-muscle actuators of ``generic_face/actuators.toml``."""
     source = Path(path) if path else generic_face_dir() / ACTUATORS_FILE
-    return parse_actuators(load_versioned_toml(source), load_feature_points(), source.name)
+    return parse_actuators(load_versioned_toml(source, ACTUATORS_FORMAT), load_feature_points(),
+                           file_label(source))
 
 
 def shift_field(points: np.ndarray, centre: np.ndarray, radius: float, direction: np.ndarray,

@@ -1,19 +1,35 @@
-"""Loading of the versioned TOML data files under ``generic_face/`` and ``rules/``."""
+"""Loading of the versioned TOML data files under ``generic_face/`` and ``rules/``.
+
+Each kind of data file names itself and its version at the top::
+
+    format = "face-studio-measures"
+    format_version = 1
+
+and its loader declares a :class:`DataFormat`: that name, the newest version
+it reads and every key the file may hold, at every level (a
+:func:`table`, the :func:`entries` of an array of tables, or
+:func:`data_keys` where the keys are themselves data the loader checks).
+:func:`load_versioned_toml` refuses a file of another kind, a newer version,
+and any key the loader does not know, so a misspelt key is an error naming
+the key, the table and the likeliest intended key, never a silent default.
+"""
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import os
 import stat
 import tomllib
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Union
 
 from .errors import DataFileError
+from .paths import data_root
 
-#: The only data-file format version this release understands.
-SUPPORTED_FORMAT_VERSION = 1
 #: The studio's data files are tens of kilobytes.
 MAX_DATA_FILE_BYTES = 16 << 20
 
@@ -176,44 +192,278 @@ def load_json(text: str, where: str) -> Any:
     return doc
 
 
-def load_versioned_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML data file and check its ``format_version``.
+# --- kinds of data file and the keys they hold ---------------------------------
+@dataclass(frozen=True)
+class Table:
+    """A table with a fixed set of keys; ``keys`` maps each to what its value
+    holds (a nested :class:`Table`, :class:`Entries` or :class:`DataKeys`),
+    or to None for a plain value."""
+
+    keys: Mapping[str, "Node"]
+
+
+@dataclass(frozen=True)
+class Entries:
+    """An array of tables (``[[key]]`` or a list of inline tables), each with the
+    keys of ``table``; messages name an entry by its ``name_key`` value."""
+
+    name_key: str
+    table: Table
+
+
+@dataclass(frozen=True)
+class DataKeys:
+    """A table whose keys are data (phoneme symbols, muscle names): its loader
+    checks them against their own vocabulary."""
+
+
+Node = Union[Table, Entries, DataKeys, None]
+
+
+def table(*keys: str, **nested: Node) -> Table:
+    """A :class:`Table` of plain-valued ``keys`` and ``nested`` structured ones."""
+    return Table({**dict.fromkeys(keys), **nested})
+
+
+def entries(name_key: str, *keys: str, **nested: Node) -> Entries:
+    """:class:`Entries` named by ``name_key`` (itself a key of each entry)."""
+    return Entries(name_key, table(name_key, *keys, **nested))
+
+
+def data_keys() -> DataKeys:
+    """A :class:`DataKeys` node."""
+    return DataKeys()
+
+
+#: Every kind of data file declared so far, by format name (for messages
+#: naming what a file of the wrong kind is, and for reading a file as the
+#: kind it says it is).
+_FORMATS: dict[str, "DataFormat"] = {}
+
+
+@dataclass(frozen=True)
+class DataFormat:
+    """One kind of data file: its ``format`` name, the newest ``format_version``
+    this release reads, and the keys its loader knows.
+
+    Parameters
+    ----------
+    name : str
+        The ``format`` value files of this kind carry ("face-studio-measures").
+    version : int
+        The newest ``format_version`` this release reads (older versions are
+        read only when listed in ``readable``).
+    what : str
+        What such a file is, for messages ("the identikit measures").
+    keys : Table
+        The top-level keys besides ``format`` and ``format_version``.
+    readable : tuple of int
+        Every version this release reads; default ``(version,)``.
+    """
+
+    name: str
+    version: int
+    what: str
+    keys: Table
+    readable: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.readable:
+            object.__setattr__(self, "readable", (self.version,))
+        _FORMATS[self.name] = self
+
+    @property
+    def top(self) -> Table:
+        """The top-level table, ``format`` and ``format_version`` included."""
+        return Table({"format": None, "format_version": None, **self.keys.keys})
+
+    def check_keys(self, doc: Mapping[str, Any], where: str) -> None:
+        """Refuse any key of ``doc``, at any level, that this kind does not know.
+
+        Values of an unexpected type are left to the loader, which names what
+        it expected there.
+
+        Raises
+        ------
+        DataFileError
+            For the first unknown key (file order), naming it, its table and
+            the closest known key.
+        """
+        _check_node(doc, self.top, where, None, "")
+
+    def header(self) -> str:
+        """The TOML lines that open a file of this kind (for the studio's writers)."""
+        return f'format = "{self.name}"\nformat_version = {self.version}\n'
+
+
+def _entry_name(entry: Any, name_key: str, k: int) -> str:
+    name = entry.get(name_key) if isinstance(entry, dict) else None
+    if isinstance(name, str) or (isinstance(name, int) and not isinstance(name, bool)):
+        return str(name)[:40]
+    return f"#{k + 1}"
+
+
+def _check_node(value: Any, node: Node, file: str, head: str | None, path: str) -> None:
+    """Check ``value`` against ``node``. Tables outside any array entry are
+    named by their TOML header (``[appearance.eyebrow_thickness]``); inside
+    an entry, by the entry and a dotted path (``[[muscle]] frontalis.tail``).
+    ``head`` is the context after the file name, once inside an entry."""
+    if isinstance(node, Table):
+        if not isinstance(value, dict):
+            return
+        check_keys(value, node.keys, f"{file} {head}" if head else (f"{file} [{path}]" if path else file))
+        for key, child in node.keys.items():
+            if child is None or isinstance(child, DataKeys) or key not in value:
+                continue
+            sub_path = f"{path}.{key}" if path else key
+            if isinstance(child, Table):
+                _check_node(value[key], child, file, f"{head}.{key}" if head else None, sub_path)
+            elif isinstance(value[key], list):
+                for k, entry in enumerate(value[key]):
+                    name = _entry_name(entry, child.name_key, k)
+                    entry_head = f"{head}.{key} {name}" if head else f"[[{sub_path}]] {name}"
+                    _check_node(entry, child.table, file, entry_head, sub_path)
+
+
+#: Most known keys an unknown-key message lists (a vocabulary of muscle names is long).
+MAX_LISTED_KEYS = 24
+
+
+def check_keys(table: Mapping[str, Any], known: Collection[str], where: str, what: str = "unknown key") -> None:
+    """Refuse a key of ``table`` outside ``known``, suggesting the closest known one.
+
+    Parameters
+    ----------
+    table : mapping
+        A table of a data file.
+    known : collection of str
+        The keys its loader reads (in the order to list them).
+    where : str
+        The file and table, as messages name them
+        ("rules/measures.toml [[measure]] face_width").
+    what : str
+        What a key outside ``known`` is ("unknown key").
+
+    Raises
+    ------
+    DataFileError
+        ``'unti' in rules/measures.toml [[measure]] face_width: unknown key;
+        did you mean 'unit'?`` (or ``...; known keys: a, b, c`` when no known
+        key is close).
+    """
+    for key in table:
+        if key not in known:
+            shown = str(key)[:60]
+            close = difflib.get_close_matches(str(key), [str(k) for k in known], n=1)
+            if close:
+                hint = f"did you mean '{close[0]}'?"
+            else:
+                names = [str(k) for k in known]
+                hint = "known keys: " + ", ".join(names[:MAX_LISTED_KEYS])
+                if len(names) > MAX_LISTED_KEYS:
+                    hint += f", ... ({len(names)} in all)"
+            raise DataFileError(f"'{shown}' in {where}: {what}; {hint}")
+
+
+def entry_where(where: str, key: str, name: Any) -> str:
+    """How messages name an entry of an array of tables: ``FILE [[key]] name``."""
+    return f"{where} [[{key}]] {str(name)[:40]}"
+
+
+def file_label(path: str | Path) -> str:
+    """A data file as messages name it: relative to the data root
+    (``rules/measures.toml``) when it lies there, else the path as given."""
+    path = Path(path)
+    try:
+        root = data_root()
+        # as given first (a data root of symbolic links stays itself), then resolved
+        pairs = ((path.absolute(), root.absolute()), (path.resolve(), root.resolve()))
+    except (OSError, RuntimeError, DataFileError):
+        return str(path)
+    for file, folder in pairs:
+        if file.is_relative_to(folder):
+            return file.relative_to(folder).as_posix()
+    return str(path)
+
+
+def load_versioned_toml(path: str | Path, kind: DataFormat | None = None) -> dict[str, Any]:
+    """Read a TOML data file and check its kind, version and keys.
 
     Parameters
     ----------
     path : str or Path
         The file to read.
+    kind : DataFormat, optional
+        What the file must be. Default: the kind the file's ``format`` names,
+        among those the studio declares.
 
     Returns
     -------
     dict
-        The parsed document, ``format_version`` included.
+        The parsed document, ``format`` and ``format_version`` included.
 
     Raises
     ------
     DataFileError
-        If the file is missing, not valid TOML, or of an unknown version.
+        If the file is missing, not valid TOML, of another kind, of a version
+        this release does not read, or holds a key its loader does not know.
     """
     path = Path(path)
+    where = file_label(path)
     text = read_text(path, "data file", max_bytes=MAX_DATA_FILE_BYTES)
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise DataFileError(f"{path.name}: invalid TOML ({exc})") from None
+        raise DataFileError(f"{where}: invalid TOML ({exc})") from None
     except ValueError as exc:  # an integer beyond Python's 4,300 digits
-        raise DataFileError(f"{path.name}: invalid TOML ({str(exc).split(';')[0]})") from None
+        raise DataFileError(f"{where}: invalid TOML ({str(exc).split(';')[0]})") from None
     except RecursionError:
-        raise DataFileError(f"{path.name}: invalid TOML (nested too deeply)") from None
-    _check_integers(doc, path.name)
+        raise DataFileError(f"{where}: invalid TOML (nested too deeply)") from None
+    _check_integers(doc, where)
+    kind = _check_kind(doc, kind, where)
+    _check_version(doc, kind, where)
+    kind.check_keys(doc, where)
+    return doc
+
+
+def _check_kind(doc: dict[str, Any], kind: DataFormat | None, where: str) -> DataFormat:
+    name = doc.get("format")
+    expected = f'format = "{kind.name}" ({kind.what})' if kind else "format naming its kind of data file"
+    if name is None:
+        _misspelt_header(doc, kind, "format", where)
+        raise DataFileError(f"{where}: missing format; expected {expected}")
+    if not isinstance(name, str):
+        raise DataFileError(f"{where}: format must be the name of a kind of data file; expected {expected}")
+    if kind is None:
+        if name not in _FORMATS:
+            raise DataFileError(f"{where}: unknown format {name[:60]!r}; known: {', '.join(sorted(_FORMATS))}")
+        return _FORMATS[name]
+    if name != kind.name:
+        other = _FORMATS.get(name)
+        what = f"a {name} file ({other.what})" if other else f"of unknown format {name[:60]!r}"
+        raise DataFileError(f"{where} is {what}, not a {kind.name} file ({kind.what})")
+    return kind
+
+
+def _misspelt_header(doc: dict[str, Any], kind: DataFormat | None, key: str, where: str) -> None:
+    """A missing ``format`` or ``format_version`` that is only misspelt is named as such."""
+    known = kind.top.keys if kind else ("format", "format_version")
+    for other in doc:
+        if other not in known and difflib.get_close_matches(other, [key], n=1):
+            check_keys({other: None}, known, where)
+
+
+def _check_version(doc: dict[str, Any], kind: DataFormat, where: str) -> None:
     version = doc.get("format_version")
     if version is None:
-        raise DataFileError(f"{path.name}: missing format_version")
-    if version != SUPPORTED_FORMAT_VERSION:
+        _misspelt_header(doc, kind, "format_version", where)
+        raise DataFileError(f"{where}: missing format_version ({kind.name} is at version {kind.version})")
+    if isinstance(version, bool) or not isinstance(version, int) or version not in kind.readable:
+        newer = (isinstance(version, int) and not isinstance(version, bool) and version > kind.version)
+        shown = f"{version!r:.40}"
         raise DataFileError(
-            f"{path.name}: unknown format_version {version!r} "
-            f"(this release reads {SUPPORTED_FORMAT_VERSION})"
-        )
-    return doc
+            f"{where}: unknown format_version {shown} of {kind.name} (this release reads "
+            f"{', '.join(map(str, kind.readable))}{'; the file is from a newer release' if newer else ''})")
 
 
 #: Largest integer a data file may hold: one that still converts to a float

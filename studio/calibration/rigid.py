@@ -15,10 +15,13 @@ import numpy as np
 from ..base.errors import CalibrationError, DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "parts.toml"
+#: The kind of ``generic_face/parts.toml``.
+FORMAT = DataFormat("face-studio-rigid-parts", 1, "the rigid parts of the generic face", table(
+    part=entries("name", "groups", "fdp_weight", "follows")))
 
 
 def kabsch(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None = None
@@ -72,20 +75,21 @@ class RigidPart:
 def load_rigid_parts(path: str | None = None) -> tuple[RigidPart, ...]:
     """The rigid parts of the generic face, with their feature points."""
     source = Path(path) if path else generic_face_dir() / FILE_NAME
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, FORMAT)
+    label = file_label(source)
     mesh: GenericMesh = load_generic_mesh()
-    entries = doc.get("part")
-    if not isinstance(entries, list) or not entries:
-        raise DataFileError(f"{source.name}: no [[part]] tables")
+    parts_list = doc.get("part")
+    if not isinstance(parts_list, list) or not parts_list:
+        raise DataFileError(f"{label}: no [[part]] tables")
     names = []
-    for k, entry in enumerate(entries):
-        where = f"{source.name}: part #{k + 1}"
+    for k, entry in enumerate(parts_list):
+        where = f"{label}: part #{k + 1}"
         names.append(require(entry, "name", str, where))
     fdps: FeaturePointSet = load_feature_points(known_parts=tuple(names))
     parts = []
     seen = np.zeros(mesh.n_vertices, dtype=bool)
-    for name, entry in zip(names, entries):
-        where = f"{source.name}: part {name}"
+    for name, entry in zip(names, parts_list):
+        where = f"{label}: part {name}"
         groups = require(entry, "groups", list, where)
         idx = mesh.group_indices(tuple(groups))
         if seen[idx].any():

@@ -11,12 +11,23 @@ import numpy as np
 
 from ..base.errors import DataFileError
 from ..generic.feature_points import load_feature_points
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import rules_dir
 from ..population.formula import Formula, parse_formula
 from ..population.measures import MeasureSet, load_measures
 
 FILE_NAME = "identikit.toml"
+#: A choice of skin tone or eye colour.
+_SWATCHES = entries("name", "color")
+#: The kind of ``rules/identikit.toml``.
+FORMAT = DataFormat("face-studio-identikit-rules", 1, "the identikit rules", table(
+    slider=entries("measure", "label"),
+    ratio=entries("name", "formula", "description"),
+    descriptor=entries("name", "label", "features", "radius",
+                       choices=entries("name", "prototype", "description")),
+    appearance=table("default_skin_tone", "default_eye_color", "eyebrow_color",
+                     skin_tone=_SWATCHES, eye_color=_SWATCHES,
+                     eyebrow_thickness=table("min", "max", "default"))))
 
 
 @dataclass(frozen=True)
@@ -150,7 +161,7 @@ def _swatches(entries, where: str) -> tuple[Swatch, ...]:
     return tuple(out)
 
 
-def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = FILE_NAME) -> IdentikitRules:
+def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = f"rules/{FILE_NAME}") -> IdentikitRules:
     """Validate a parsed identikit document against the measures."""
     fdps = load_feature_points()
     by_name = {m.name: m for m in measures.measures}
@@ -233,4 +244,4 @@ def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = FILE_NAM
 def load_identikit_rules(path: str | None = None) -> IdentikitRules:
     """Load ``rules/identikit.toml`` (or another file of the same format)."""
     source = Path(path) if path else rules_dir() / FILE_NAME
-    return parse_identikit_rules(load_versioned_toml(source), load_measures(), source.name)
+    return parse_identikit_rules(load_versioned_toml(source, FORMAT), load_measures(), file_label(source))

@@ -10,10 +10,18 @@ from pathlib import Path
 import numpy as np
 
 from ..base.errors import DataFileError
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "materials.toml"
+#: The kind of ``generic_face/materials.toml`` (read by :func:`load_materials`
+#: and :func:`load_paint`).
+FORMAT = DataFormat("face-studio-materials", 1, "the generic face's material styles", table(
+    material=entries("name", "color", "roughness", "metallic", "alpha", "render", "eye"),
+    eye=table("pupil_deg", "iris_deg", "limbus_deg", "iris_color", "iris_inner_color", "pupil_color",
+              "limbus_color", "socket_groups", "socket_color"),
+    eyebrows=table("color", "opacity", "half_width_mm", "top_drop_mm", "feather_mm"),
+    mouth_cavity=table("groups", "depth_mm", "darkest")))
 
 
 @dataclass(frozen=True)
@@ -130,11 +138,12 @@ class CavityStyle:
 def load_paint(path: str | None = None) -> tuple[BrowStyle, CavityStyle]:
     """The [eyebrows] and [mouth_cavity] tables of the materials file."""
     source = Path(path) if path else generic_face_dir() / FILE_NAME
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, FORMAT)
+    name = file_label(source)
     brows, cavity = doc.get("eyebrows"), doc.get("mouth_cavity")
     if not isinstance(brows, dict) or not isinstance(cavity, dict):
-        raise DataFileError(f"{source.name}: missing [eyebrows] or [mouth_cavity] table")
-    where = f"{source.name}: [eyebrows]"
+        raise DataFileError(f"{name}: missing [eyebrows] or [mouth_cavity] table")
+    where = f"{name}: [eyebrows]"
     widths = require(brows, "half_width_mm", list, where)
     if len(widths) != 3 or not all(isinstance(w, (int, float)) and 0 < w < 20 for w in widths):
         raise DataFileError(f"{where}: half_width_mm is three widths in (0, 20) mm")
@@ -144,7 +153,7 @@ def load_paint(path: str | None = None) -> tuple[BrowStyle, CavityStyle]:
                      feather_mm=float(require(brows, "feather_mm", (int, float), where)))
     if not 0 < brow.feather_mm < 10:
         raise DataFileError(f"{where}: feather_mm must be in (0, 10)")
-    where = f"{source.name}: [mouth_cavity]"
+    where = f"{name}: [mouth_cavity]"
     cav = CavityStyle(groups=tuple(str(g) for g in require(cavity, "groups", list, where)),
                       depth_mm=float(require(cavity, "depth_mm", (int, float), where)),
                       darkest=_unit(cavity, "darkest", where))
@@ -157,12 +166,13 @@ def load_paint(path: str | None = None) -> tuple[BrowStyle, CavityStyle]:
 def load_materials(path: str | None = None) -> tuple[dict[str, MaterialStyle], EyeStyle]:
     """Material styles by ICT material name, and the eye style."""
     source = Path(path) if path else generic_face_dir() / FILE_NAME
-    doc = load_versioned_toml(source)
+    doc = load_versioned_toml(source, FORMAT)
+    label = file_label(source)
     styles: dict[str, MaterialStyle] = {}
     for k, entry in enumerate(doc.get("material", [])):
-        where = f"{source.name}: material #{k + 1}"
+        where = f"{label}: material #{k + 1}"
         name = require(entry, "name", str, where)
-        where = f"{source.name}: material {name}"
+        where = f"{label}: material {name}"
         styles[name] = MaterialStyle(
             name=name,
             color=_color(entry.get("color"), where),
@@ -174,8 +184,8 @@ def load_materials(path: str | None = None) -> tuple[dict[str, MaterialStyle], E
         )
     eye = doc.get("eye")
     if not isinstance(eye, dict):
-        raise DataFileError(f"{source.name}: missing [eye] table")
-    where = f"{source.name}: [eye]"
+        raise DataFileError(f"{label}: missing [eye] table")
+    where = f"{label}: [eye]"
     eye_style = EyeStyle(
         pupil_deg=float(require(eye, "pupil_deg", (int, float), where)),
         iris_deg=float(require(eye, "iris_deg", (int, float), where)),

@@ -18,12 +18,16 @@ import scipy.sparse as sp
 
 from ..base.constants import FDP_GROUP_SIZES, N_FDP
 from ..base.errors import DataFileError
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "feature_points.toml"
 _ID = re.compile(r"^(\d{1,2})\.(\d{1,2})$")
 _QUALITIES = ("high", "low")
+#: The kind of ``generic_face/feature_points.toml``.
+FORMAT = DataFormat("face-studio-feature-points", 1, "the feature-point annotation of the generic face", table(
+    point=entries("id", "name", "description", "part", "quality", "rbf", "rbf_note", "landmark68",
+                  "vertex", "vertices", "weights", "chosen")))
 
 
 def standard_fdp_ids() -> tuple[str, ...]:
@@ -130,14 +134,14 @@ class FeaturePointSet:
         return np.array([k for k, p in enumerate(self.parts) if p == part], dtype=np.int64)
 
 
-def parse_feature_points(doc: dict, n_vertices: int, where: str = FILE_NAME,
+def parse_feature_points(doc: dict, n_vertices: int, where: str = f"generic_face/{FILE_NAME}",
                          known_parts: tuple[str, ...] = ()) -> FeaturePointSet:
     """Validate a parsed feature-point document and build the set.
 
     Parameters
     ----------
     doc : dict
-        Parsed TOML (``format_version`` already checked).
+        Parsed TOML (kind, version and keys already checked: :data:`FORMAT`).
     n_vertices : int
         Vertex count V of the mesh the indices refer to.
     where : str
@@ -251,4 +255,4 @@ def load_feature_points(path: str | None = None, n_vertices: int | None = None,
         from .mesh import load_generic_mesh
 
         n_vertices = load_generic_mesh().n_vertices
-    return parse_feature_points(load_versioned_toml(source), n_vertices, source.name, known_parts)
+    return parse_feature_points(load_versioned_toml(source, FORMAT), n_vertices, file_label(source), known_parts)

@@ -9,11 +9,15 @@ from functools import lru_cache
 import numpy as np
 
 from ..base.errors import DataFileError
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 
 MEDIAPIPE_FILE = "landmarks_mediapipe.toml"
 N_DENSE = 478  #: MediaPipe Face Mesh points with the refined irises
+#: The kind of ``generic_face/landmarks_mediapipe.toml`` (written by
+#: scripts/derive_mediapipe_map.py).
+FORMAT = DataFormat("face-studio-landmark-map", 1, "a dense-to-68-point landmark map", table(
+    point=entries("index", "mediapipe", "weights", "error")))
 
 
 @dataclass(frozen=True)
@@ -39,15 +43,16 @@ class LandmarkMap:
 @lru_cache(maxsize=1)
 def load_mediapipe_map() -> LandmarkMap:
     path = generic_face_dir() / MEDIAPIPE_FILE
-    doc = load_versioned_toml(path)
+    doc = load_versioned_toml(path, FORMAT)
+    name = file_label(path)
     rows = doc.get("point")
     if not isinstance(rows, list) or len(rows) != 68:
-        raise DataFileError(f"{path.name}: needs 68 [[point]] tables")
-    k = max(len(require(r, "mediapipe", list, f"{path.name}: point")) for r in rows)
+        raise DataFileError(f"{name}: needs 68 [[point]] tables")
+    k = max(len(require(r, "mediapipe", list, f"{name}: point")) for r in rows)
     indices = np.zeros((68, k), dtype=np.int64)
     weights = np.zeros((68, k))
     for n, row in enumerate(rows):
-        where = f"{path.name}: point #{n + 1}"
+        where = f"{name}: point #{n + 1}"
         if require(row, "index", int, where) != n:
             raise DataFileError(f"{where}: points must be listed in order 0..67")
         idx = require(row, "mediapipe", list, where)

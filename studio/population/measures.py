@@ -10,12 +10,15 @@ from pathlib import Path
 
 from ..base.errors import DataFileError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
-from ..base.datafile import load_versioned_toml, named_tables, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, named_tables, require, table
 from ..base.paths import rules_dir
 from .formula import Formula, FormulaTable, parse_formula
 
 FILE_NAME = "measures.toml"
 _UNITS = ("mm", "ratio", "deg")
+#: The kind of ``rules/measures.toml``.
+FORMAT = DataFormat("face-studio-measures", 1, "the identikit measures", table(
+    measure=entries("name", "label", "formula", "unit", "description")))
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,7 @@ class MeasureSet(FormulaTable):
         raise DataFileError(f"unknown measure {name!r}")
 
 
-def parse_measures(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> MeasureSet:
+def parse_measures(doc: dict, fdps: FeaturePointSet, where: str = f"rules/{FILE_NAME}") -> MeasureSet:
     """Validate a parsed measures document."""
     out, seen = [], set()
     for label, name, entry in named_tables(doc, "measure", where):
@@ -68,4 +71,4 @@ def parse_measures(doc: dict, fdps: FeaturePointSet, where: str = FILE_NAME) -> 
 def load_measures(path: str | None = None) -> MeasureSet:
     """Load ``rules/measures.toml`` (or another file of the same format)."""
     source = Path(path) if path else rules_dir() / FILE_NAME
-    return parse_measures(load_versioned_toml(source), load_feature_points(), source.name)
+    return parse_measures(load_versioned_toml(source, FORMAT), load_feature_points(), file_label(source))

@@ -12,13 +12,16 @@ import numpy as np
 
 from ..base.errors import DataFileError, StudioError
 from ..generic.feature_points import load_feature_points
-from ..base.datafile import load_versioned_toml, named_tables, require
+from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, named_tables, require, table
 from ..base.paths import rules_dir
 from .formula import Formula, FormulaTable, parse_formula
 from .measures import MeasureSet, load_measures
 
 FILE_NAME = "proportions.toml"
 MIN_PROPORTIONS = 15
+#: The kind of ``rules/proportions.toml``.
+FORMAT = DataFormat("face-studio-proportions", 1, "the facial proportions", table(
+    proportion=entries("name", "label", "formula")))
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ class ProportionSet(FormulaTable):
             raise StudioError(f"unknown proportion {name!r}; known: {', '.join(self.names)}") from None
 
 
-def parse_proportions(doc: dict, measures: MeasureSet, where: str = FILE_NAME) -> ProportionSet:
+def parse_proportions(doc: dict, measures: MeasureSet, where: str = f"rules/{FILE_NAME}") -> ProportionSet:
     """Validate a parsed proportions document against the measures."""
     names = {m.name: m.formula.evaluate for m in measures.measures}
     fdps = load_feature_points()
@@ -70,7 +73,7 @@ def parse_proportions(doc: dict, measures: MeasureSet, where: str = FILE_NAME) -
 def load_proportions(path: str | None = None) -> ProportionSet:
     """Load ``rules/proportions.toml`` (or another file of the same format)."""
     source = Path(path) if path else rules_dir() / FILE_NAME
-    return parse_proportions(load_versioned_toml(source), load_measures(), source.name)
+    return parse_proportions(load_versioned_toml(source, FORMAT), load_measures(), file_label(source))
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,15 @@ from functools import lru_cache
 from pathlib import Path
 
 from ..base.errors import DataFileError
-from ..base.datafile import load_versioned_toml, require
+from ..base.datafile import DataFormat, data_keys, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "phonemes.toml"
+#: The kind of ``generic_face/phonemes.toml``: the keys of [prefix] and
+#: [diphthong] are phoneme symbols, those of [dominance.*] viseme numbers.
+FORMAT = DataFormat("face-studio-phonemes", 1, "the phoneme-to-viseme table", table(
+    "pause", "transparent", "ignore_pattern", "jaw_faps", "closing",
+    diphthong=data_keys(), prefix=data_keys(), dominance=table(lips=data_keys(), jaw=data_keys())))
 #: What :meth:`PhonemeTable.viseme` gives for silence and for a sound that takes its neighbours' shape.
 PAUSE, TRANSPARENT, IGNORED = 0, -1, -2
 
@@ -56,7 +61,7 @@ class PhonemeTable:
                 or any(symbol.startswith(p) for p, _ in self.prefixes))
 
 
-def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
+def parse_phoneme_table(doc: dict, where: str = f"generic_face/{FILE_NAME}") -> PhonemeTable:
     """Validate the table (visemes 1-14, each articulator's dominance for 0-14)."""
     prefixes = require(doc, "prefix", dict, where)
     for p, n in prefixes.items():
@@ -101,4 +106,4 @@ def parse_phoneme_table(doc: dict, where: str = FILE_NAME) -> PhonemeTable:
 @lru_cache(maxsize=2)
 def load_phoneme_table(path: str | None = None) -> PhonemeTable:
     source = Path(path) if path else generic_face_dir() / FILE_NAME
-    return parse_phoneme_table(load_versioned_toml(source), source.name)
+    return parse_phoneme_table(load_versioned_toml(source, FORMAT), file_label(source))
