@@ -1,10 +1,13 @@
 """Face Studio: procedural, animatable 3D human faces from real face statistics.
 
-The public entry points are :class:`studio.studio.Studio` (the facade) and
-:class:`studio.face.Face`; the functional core lives in the subpackages:
-``generic`` (the generic face and its MPEG-4 annotation), ``population``
-(database, measures, PCA model), ``generators``, ``calibration``, ``io`` and
-``render``.
+The public entry points are :class:`studio.studio.Studio` (shared resources and
+the generators) and :class:`studio.face.Face` (an immutable face). The layers,
+bottom to top (docs/architecture.md; enforced by ``.importlinter``): ``base``
+(errors, paths, checks, atomic writes, data files), ``generic`` (the face
+model), the computing packages (``calibration``, ``population``, ``photo``,
+``animation``, ``render``, ``speech``), ``generators``, ``face`` and
+``studio``, ``formats`` (every file format), ``jobs`` (each command that
+writes files) and the front ends ``cli`` and ``app``.
 """
 
 __version__ = "0.1.0"
