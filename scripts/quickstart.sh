@@ -9,7 +9,8 @@
 # .venv/ with the studio installed from this checkout. The test job also
 # installs Debian's Chromium, which the app's end-to-end tests drive (through
 # the playwright package; it never downloads a browser itself), and Node.js
-# with the Khronos glTF validator, which checks the exported GLBs. Re-running is
+# with the Khronos glTF validator, which checks the exported GLBs; it builds
+# the docs with `mkdocs build --strict` before the tests. Re-running is
 # cheap: what is already there is kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -47,7 +48,8 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 if [ "$job" = test ]; then
-  .venv/bin/python -m pip install -q -e ".[test]"
+  # the test tools, and the docs tools (MkDocs, mkdocs-material, mkdocstrings)
+  .venv/bin/python -m pip install -q -e ".[test,docs]"
 else
   .venv/bin/python -m pip install -q -e .
 fi
@@ -60,6 +62,9 @@ fi
 if [ "$job" = test ]; then
   # the Khronos glTF validator (Apache-2.0, npm gltf-validator) into tools/node_modules/
   npm install --prefix tools --no-audit --no-fund --silent
+  # the docs site first (mkdocs.yml, docs/): any warning — a broken link or
+  # picture, a missing anchor, a docstring it cannot read — fails the job
+  .venv/bin/python -m mkdocs build --strict
   exec .venv/bin/python -m pytest
 else
   .venv/bin/face-studio random --count 16 --seed 7 --out out/random
