@@ -11,6 +11,9 @@ Files of a face named ``NAME``:
 - ``glb``: ``NAME.glb`` (binary glTF 2.0, metres);
 - ``ply``: ``NAME.ply`` (binary, vertex colours);
 - ``png``: ``NAME.png``, front and three-quarter views side by side.
+
+Beside them, :func:`blendshape_glb`: the face with its 52 ARKit blendshapes
+and 14 visemes as glTF morph targets (``face-studio blendshapes``).
 """
 
 from __future__ import annotations
@@ -89,6 +92,19 @@ def write_face_files(face: Face, folder: str | Path, formats=FACE_FORMATS, size:
             write_bytes_atomic(folder / file_name, data)
             names.append(file_name)
     return names
+
+
+def blendshape_glb(face: Face) -> tuple[bytes, list[str]]:
+    """The GLB of a face with its blendshapes (the photo texture too where there
+    is one) and the morph targets' names."""
+    from ..animation.faps import viseme_phonemes
+    from .gltf import blendshape_glb_bytes
+
+    names, fields = face.blendshapes()
+    visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
+    data = blendshape_glb_bytes(face.vertices, face.mesh, names, fields, face.appearance, face.texture,
+                                extras={"visemePhonemes": visemes, "face": face.name})
+    return data, names
 
 
 def face_from_document(doc: FDPFile, context: FaceContext, name: str, texture: np.ndarray | None = None) -> Face:

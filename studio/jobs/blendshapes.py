@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..base.output import OutputFile
 from ..face import Face
-from ..formats.face_files import read_face
+from ..formats.face_files import blendshape_glb, read_face
 from ..studio import Studio
 
 
@@ -34,24 +34,11 @@ class BlendshapesRun:
         return sum(n.startswith("viseme_") for n in self.names)
 
 
-def blendshape_bytes(face: Face) -> tuple[bytes, list[str]]:
-    """The GLB of a face with its blendshapes (the photo texture too where there
-    is one) and the morph targets' names."""
-    from ..animation.faps import viseme_phonemes
-    from ..formats.gltf import blendshape_glb_bytes
-
-    names, fields = face.blendshapes()
-    visemes = {f"viseme_{n:02d}": " ".join(p) for n, p in viseme_phonemes().items()}
-    data = blendshape_glb_bytes(face.vertices, face.mesh, names, fields, face.appearance, face.texture,
-                                extras={"visemePhonemes": visemes, "face": face.name})
-    return data, names
-
-
 def run(studio: Studio, request: BlendshapesRequest) -> BlendshapesRun:
     """Write the GLB atomically; an existing file is replaced only with ``force``."""
     target = OutputFile(request.out, request.force, suffixes=(".glb",), what="blendshapes output")  # before any work
     face = request.face if isinstance(request.face, Face) else read_face(request.face, studio.context)
-    data, names = blendshape_bytes(face)
+    data, names = blendshape_glb(face)
     with target.writing() as tmp:
         tmp.write_bytes(data)
     return BlendshapesRun(face, target.path, names)

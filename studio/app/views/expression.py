@@ -5,13 +5,11 @@ face; and the face's 52 ARKit blendshapes, with the blendshape GLB to download."
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 import streamlit as st
 
 from ...animation.faps import EXPRESSIONS
+from ...formats.face_files import blendshape_glb
 from ...formats.mesh_export import glb_bytes
 from .. import state
 from ..widgets import PREVIEW_ANTIALIAS, PREVIEW_SIZE
@@ -72,11 +70,7 @@ def _glb(face, vertices: np.ndarray):
 
 def _blendshape_glb(face):
     """A deferred download: the face with its 66 blendshapes as morph targets."""
-    def build() -> bytes:
-        with tempfile.TemporaryDirectory() as tmp:
-            path, _ = face.write_blendshapes(Path(tmp) / f"{face.name}_blendshapes.glb")
-            return path.read_bytes()
-    return build
+    return lambda: blendshape_glb(face)[0]
 
 
 def _groups(names: tuple[str, ...]) -> list[tuple[str, list[list[str | None]]]]:
