@@ -28,6 +28,7 @@ from ..base.atomic import write_bytes_atomic
 from ..base.checks import check_formats, clean_stem
 from ..base.datafile import read_bytes
 from ..base.errors import StudioError
+from ..base.output import OutputFolder
 from ..face import Face, FaceContext
 from ..generic.appearance import Appearance
 from ..generators.provenance import PhotoProvenance, provenance_from_dict
@@ -105,6 +106,14 @@ def blendshape_glb(face: Face) -> tuple[bytes, list[str]]:
     data = blendshape_glb_bytes(face.vertices, face.mesh, names, fields, face.appearance, face.texture,
                                 extras={"visemePhonemes": visemes, "face": face.name})
     return data, names
+
+
+def save_face(face: Face, target: OutputFolder, formats=FACE_FORMATS, size: int = 512) -> list[Path]:
+    """Write the face's files into a checked output folder, as a whole (see
+    :mod:`studio.base.output`); the files, in their final folder."""
+    with target.writing() as stage:
+        names = write_face_files(face, stage, formats, size)
+    return [target.path / n for n in names]
 
 
 def face_from_document(doc: FDPFile, context: FaceContext, name: str, texture: np.ndarray | None = None) -> Face:

@@ -34,6 +34,8 @@ class AnimateRequest:
 
 @dataclass(frozen=True)
 class AnimateRun:
+    """The clip, GLB or frames folder written and its frame count."""
+
     path: Path
     frames: int
 

@@ -14,6 +14,8 @@ from ..studio import Studio
 
 @dataclass(frozen=True)
 class BlendshapesRequest:
+    """The face (an FDP file, or a face) with its blendshapes into the GLB file ``out``."""
+
     face: str | Path | Face  #: an FDP file, or a face
     out: str | Path  #: the .glb
     force: bool = False
@@ -21,16 +23,20 @@ class BlendshapesRequest:
 
 @dataclass(frozen=True)
 class BlendshapesRun:
+    """The face, the GLB written and its morph targets."""
+
     face: Face
     path: Path
     names: list[str]  #: the morph targets, in the file's order
 
     @property
     def arkit(self) -> int:
+        """How many ARKit blendshapes."""
         return sum(not n.startswith("viseme_") for n in self.names)
 
     @property
     def visemes(self) -> int:
+        """How many visemes."""
         return sum(n.startswith("viseme_") for n in self.names)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from ..base.checks import check_formats, check_size
 from ..base.output import OutputFolder
 from ..face import Face
-from ..formats.face_files import FACE_FORMATS, read_face, write_face_files
+from ..formats.face_files import FACE_FORMATS, read_face, save_face
 from ..studio import Studio
 
 
@@ -25,6 +25,8 @@ class CalibrateRequest:
 
 @dataclass(frozen=True)
 class CalibrateRun:
+    """The calibrated face (``face.calibration``: errors, folds) and its files."""
+
     face: Face
     files: list[Path]
 
@@ -38,6 +40,5 @@ def run(studio: Studio, request: CalibrateRequest) -> CalibrateRun:
     size = check_size(r.size)
     target = OutputFolder(r.out, "calibrate", r.force)  # before any work
     face = read_face(r.face, studio.context)
-    with target.writing() as stage:
-        names = write_face_files(face, stage, formats, size)
-    return CalibrateRun(face, [target.path / n for n in names])
+    files = save_face(face, target, formats, size)
+    return CalibrateRun(face, files)

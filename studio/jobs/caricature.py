@@ -10,7 +10,7 @@ import numpy as np
 from ..base.checks import check_formats, check_name, check_size
 from ..base.output import OutputFolder
 from ..face import Face
-from ..formats.face_files import FACE_FORMATS, read_face, write_face_files
+from ..formats.face_files import FACE_FORMATS, read_face, save_face
 from ..generators.caricature import Caricature
 from ..studio import Studio
 
@@ -32,6 +32,8 @@ class CaricatureRequest:
 
 @dataclass(frozen=True)
 class CaricatureRun:
+    """The source face, the caricature, the arithmetic and the files written."""
+
     source: Face
     face: Face
     caricature: Caricature
@@ -48,9 +50,8 @@ def run(studio: Studio, request: CaricatureRequest) -> CaricatureRun:
     target = OutputFolder(r.out, "caricature", r.force)  # before any work
     source = read_face(r.face, studio.context)
     made, c = studio.caricature(source, r.factor, r.top, r.proportions, name=name)
-    with target.writing() as stage:
-        names = write_face_files(made, stage, formats, size)
-    return CaricatureRun(source, made, c, [target.path / n for n in names])
+    files = save_face(made, target, formats, size)
+    return CaricatureRun(source, made, c, files)
 
 
 def proportion_table(studio: Studio, face_path: str | Path) -> list[tuple[str, float, str]]:

@@ -36,6 +36,8 @@ class ExpressionMixRequest:
 
 @dataclass(frozen=True)
 class ExpressionMixRun:
+    """The face, the mix as checked (name -> weight 0..1) and the files written."""
+
     face: Face
     weights: dict[str, float]
     files: list[Path]

@@ -9,7 +9,7 @@ from ..base.checks import check_formats, check_name, check_size
 from ..base.errors import StudioError
 from ..base.output import OutputFolder
 from ..face import Face
-from ..formats.face_files import FACE_FORMATS, write_face_files
+from ..formats.face_files import FACE_FORMATS, save_face
 from ..studio import Studio
 
 
@@ -28,6 +28,8 @@ class IdentikitRequest:
 
 @dataclass(frozen=True)
 class IdentikitRun:
+    """The face made (``face.provenance.unmet``: requests it could not meet) and its files."""
+
     face: Face
     files: list[Path]
 
@@ -44,6 +46,5 @@ def run(studio: Studio, request: IdentikitRequest) -> IdentikitRun:
     size = check_size(r.size)
     target = OutputFolder(r.out, "identikit", r.force)  # before the identikit space is built
     face = studio.identikit_from_settings(settings, name=name)
-    with target.writing() as stage:
-        names = write_face_files(face, stage, formats, size)
-    return IdentikitRun(face, [target.path / n for n in names])
+    files = save_face(face, target, formats, size)
+    return IdentikitRun(face, files)
