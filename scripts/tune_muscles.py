@@ -33,6 +33,10 @@ from studio.animation.rig import FaceRig, ridge_roots  # noqa: E402
 from studio.generic.feature_points import load_feature_points  # noqa: E402
 from studio.generic.mesh import load_generic_mesh  # noqa: E402
 
+#: Contraction 1 is this much beyond the strongest scanned action unit: the
+#: strongest ICT action-unit preset uses 1 / 1.4 of each muscle's range.
+MUSCLE_HEADROOM = 1.4
+
 MUSCLES = ROOT / "generic_face" / "muscles.toml"
 
 LINEAR = [("tail", 0), ("tail", 1), ("tail", 2), ("head", 0), ("head", 1), ("head", 2),
@@ -175,7 +179,6 @@ def normalise(doc) -> None:
     1 / MUSCLE_HEADROOM of its range (the fits do not change: the ridge is
     charged per millimetre, not per unit contraction). Refit the presets after."""
     from studio.animation.faps import load_au_presets
-    from studio.constants import MUSCLE_HEADROOM
 
     use: dict[str, float] = {}
     for contractions, _ in load_au_presets().values():

@@ -6,15 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from studio.calibration.calibrate import Calibrator
+from studio.calibration.calibrate import CALIBRATION_FDP_TOLERANCE_MM, Calibrator
+from studio.calibration.clearance import CLEARANCE_SPREAD
 from studio.calibration.rbf import cardinal_matrix
-from studio.calibration.rigid import kabsch
+from studio.calibration.rigid import RIGID_EDGE_TOLERANCE, kabsch
 from studio.calibration.untangle import flipped_triangles
-from studio.base.constants import (
-    CALIBRATION_FDP_TOLERANCE_MM,
-    CLEARANCE_SPREAD,
-    RIGID_EDGE_TOLERANCE,
-)
 from studio.base.errors import StudioError
 from studio.population.database import identity_heads
 

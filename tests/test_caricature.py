@@ -7,9 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from studio.calibration.rigid import kabsch
+from studio.calibration.rigid import RIGID_EDGE_TOLERANCE, kabsch
 from studio.cli import main
-from studio.base.constants import RIGID_EDGE_TOLERANCE
 from studio.base.errors import DataFileError, StudioError
 from studio.generators.caricature import caricature, check_factor, exaggerate_difference, proportion_targets
 from studio.population.measures import load_measures

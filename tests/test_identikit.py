@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from studio import cli
-from studio.base.constants import IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE
 from studio.base.errors import DataFileError, StudioError
-from studio.generators.identikit import IdentikitRequest, IdentikitSpace, check_request, solve_identikit
+from studio.generators.identikit import (IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE, IdentikitRequest,
+                                         IdentikitSpace, check_request, solve_identikit)
 from studio.generators.identikit_rules import load_identikit_rules, parse_identikit_rules
 from studio.formats.fdp_file import read_fdp_file, write_fdp_file
 from studio.formats.mesh_export import vertex_colors

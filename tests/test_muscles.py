@@ -47,8 +47,20 @@ def test_mirrored_muscles_are_mirror_images(rig):
             assert np.isclose(a[:, 0].sum(), -b[:, 0].sum(), rtol=0.1, atol=1.0), name
 
 
+def test_muscle_file_of_an_unknown_format_version_is_refused(tmp_path):
+    text = (generic_face_dir() / "muscles.toml").read_text(encoding="utf-8")
+    assert text.count("\nformat_version = 1\n") == 1
+    good, bad = tmp_path / "good" / "muscles.toml", tmp_path / "bad" / "muscles.toml"
+    for path, body in ((good, text), (bad, text.replace("\nformat_version = 1\n", "\nformat_version = 3\n"))):
+        path.parent.mkdir()
+        path.write_text(body, encoding="utf-8")
+    # the copy loads as the real file does, so only the version can make the other fail
+    assert [m.name for m in load_muscles(str(good))] == [m.name for m in load_muscles()]
+    with pytest.raises(DataFileError, match=r"muscles\.toml: unknown format_version 3\b"):
+        load_muscles(str(bad))
+
+
 @pytest.mark.parametrize("edit, message", [
-    (lambda d: d.update(format_version=3), None),
     (lambda d: d["muscle"][0].update(type="spiral"), "type must be"),
     (lambda d: d["muscle"][0]["tail"].update(points=["42.1"]), "unknown feature point"),
     (lambda d: d["muscle"][0].update(falloff_end=0.5), "falloff_end must exceed|outside"),
@@ -57,9 +69,6 @@ def test_mirrored_muscles_are_mirror_images(rig):
 def test_muscle_file_is_validated(fdps, edit, message):
     doc = load_versioned_toml(generic_face_dir() / "muscles.toml")
     edit(doc)
-    if message is None:
-        assert doc["format_version"] == 3  # the loader itself rejects it (tested in test_measures)
-        return
     with pytest.raises(DataFileError, match=message):
         parse_muscles(doc, fdps)
 

@@ -17,10 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base.constants import TONGUE_JAW_OPEN, TONGUE_OUT_FADE_MM, TONGUE_OUT_PAST_LIPS_MM
 from ..base.errors import DataFileError
 from ..base.datafile import load_versioned_toml, named_tables
 from ..base.paths import generic_face_dir
+
+#: Jaw opening (rad) of the ``tongueOut`` blendshape: the tongue cannot pass
+#: closed teeth, and ARKit captures show the jaw dropping as it comes out.
+TONGUE_JAW_OPEN = 0.12
+#: How far (mm) the ``tongueOut`` tongue tip reaches in front of the lips.
+TONGUE_OUT_PAST_LIPS_MM = 10.0
+#: The tongue's thrust fades from full to nothing over this height (mm),
+#: centred on the lower lip, so the floor of the mouth stays behind the chin.
+TONGUE_OUT_FADE_MM = 8.0
 
 FILE_NAME = "arkit_blendshapes.toml"
 ARKIT_COUNT = 52
@@ -86,8 +94,8 @@ def arkit_deltas(expression_names: tuple[str, ...], expression_deltas: np.ndarra
 
 def tongue_out(animator) -> np.ndarray:
     """(V, 3) ``tongueOut`` offsets (mm): the tongue tip thrust forward until it
-    is :data:`~studio.base.constants.TONGUE_OUT_PAST_LIPS_MM` in front of the lips,
-    the jaw dropped by :data:`~studio.base.constants.TONGUE_JAW_OPEN` to let it pass.
+    is ``TONGUE_OUT_PAST_LIPS_MM`` in front of the lips,
+    the jaw dropped by ``TONGUE_JAW_OPEN`` to let it pass.
 
     The rig's actuators are linear, so the thrust actuator is scaled past its
     speech range (which keeps the tip behind the teeth) to reach out.

@@ -18,11 +18,13 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import lsq_linear
 
-from ..base.constants import BOUNDED_KKT_TOLERANCE, BOUNDED_MAX_ROUNDS
 from ..base.errors import StudioError
 
-MAX_ROUNDS = BOUNDED_MAX_ROUNDS
-KKT_TOLERANCE = BOUNDED_KKT_TOLERANCE
+#: Active-set rounds of the warm-started solver before it hands a frame's
+#: problem to scipy's BVLS, and its optimality tolerance (relative to the
+#: size of the gradient's terms).
+MAX_ROUNDS = 12
+KKT_TOLERANCE = 1e-12
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,21 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from ..base.constants import EXPRESSION_MAX_WEIGHT, TRANSFER_GLOBAL_WEIGHT, TRANSFER_SPREAD_MM
 from ..base.errors import DataFileError, StudioError
 from ..generic.fapu import FAPU
 from .faps import DIRECTIONS, EXPRESSIONS, FAPDef, load_expression_units
+
+#: The FAPU ratios known at the feature points spread over the skin with
+#: Gaussian weights of this SD (mm): about the spacing of the points, so a
+#: vertex takes the scale of the features around it.
+TRANSFER_SPREAD_MM = 12.0
+#: Weight, against one feature point at distance 0, of the face's overall
+#: scale (geometric mean of its ES, ENS, MNS and MW ratios): far from every
+#: feature point (neck, scalp) displacements take that scale.
+TRANSFER_GLOBAL_WEIGHT = 0.05
+#: Largest weight of one expression in a mix: beyond the scanned extreme
+#: (weight 1) the ICT shapes extrapolate into implausible faces.
+EXPRESSION_MAX_WEIGHT = 1.0
 
 #: FAPUs that scale a distance (AU, the angle unit, does not).
 DISTANCE_UNITS = ("IRISD", "ES", "ENS", "MNS", "MW")

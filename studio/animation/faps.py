@@ -17,7 +17,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..base.constants import FAP_LIMIT_AU, FAP_LIMIT_UNITS
 from ..base.errors import DataFileError, StudioError
 from ..base.datafile import load_versioned_toml, require
 from ..base.paths import generic_face_dir
@@ -25,6 +24,12 @@ from .bounded import bounded_lstsq
 from .rig import FaceRig, RigState, rotate_weighted
 
 log = logging.getLogger(__name__)
+
+#: Low-level FAP values beyond these are clamped (with a warning): four
+#: times the face's reference distance for FAPU-valued FAPs, half a turn for
+#: angles (AU = 1e-5 rad).
+FAP_LIMIT_UNITS = 4096.0
+FAP_LIMIT_AU = 314159.0
 
 N_FAPS = 68
 UNITS = ("MNS", "MW", "ENS", "ES", "IRISD", "AU")
@@ -251,7 +256,6 @@ class FapAnimator:
         self._ridge = np.diag(rig.activation_ridge(POINT_RIDGE))
         self._jaw_table = self._jaw_lookup()
         self._lid_tables = self._lid_lookup()
-        self.lid_travel = np.array([table[1][np.searchsorted(table[0], 1.0)] for table in self._lid_tables])
         self._visemes = load_visemes()
         self._expr = {}
         self._warm = None  # the last bounded solve (a hint only: any start gives the same minimiser)

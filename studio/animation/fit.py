@@ -10,7 +10,6 @@ face region.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -25,7 +24,6 @@ from ..base.paths import generic_face_dir
 from .rig import FaceRig, RigState
 
 UNITS_FILE = "action_units.toml"
-PRESETS_FILE = "au_presets.toml"
 
 #: Joints a unit may use, with their bounds.
 JOINTS = {
@@ -200,7 +198,3 @@ def fit_table(fits: list[UnitFit]) -> str:
     res = np.array([f.residual for f in fits])
     rows.append(f"median relative residual {np.median(res):.3f} over {len(fits)} units; mean {res.mean():.3f}")
     return "\n".join(rows)
-
-
-def fits_as_json(fits: list[UnitFit]) -> str:
-    return json.dumps([{"au": f.unit.au, "residual": f.residual} for f in fits], indent=1)

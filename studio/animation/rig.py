@@ -29,7 +29,6 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..calibration.rigid import kabsch
-from ..base.constants import BONE_MARGIN_MM, NORMAL_SMOOTHING_SWEEPS, RIDGE_REFERENCE_MM
 from ..base.errors import StudioError
 from ..generic.fapu import FAPU, compute_fapu
 from ..generic.feature_points import FeaturePointSet, load_feature_points
@@ -39,6 +38,17 @@ from .contacts import Contacts
 from .muscles import (Muscle, inflation_field, linear_field, load_actuators, load_muscles, shift_field,
                       sphincter_field)
 from .skin import SkinSheet, edges_of, follow_map
+
+#: The ridge on muscle activations is charged per (peak displacement / this)^2,
+#: so it penalises how far a muscle moves the skin, not the arbitrary scale of
+#: its contraction; rescaling a muscle's pull leaves every fit unchanged. The
+#: value is the pull the tuned muscles had when the ridge weights were chosen.
+RIDGE_REFERENCE_MM = 45.0
+#: Skin farther than this from every muscle and jaw/eyelid zone is treated
+#: as bone (fixed) when it lies on the scalp, neck or nasal bones (mm).
+BONE_MARGIN_MM = 15.0
+#: Neighbour-averaging sweeps of the normals along which muscles pull.
+NORMAL_SMOOTHING_SWEEPS = 30
 
 SKIN_GROUPS = ("face", "head_and_neck", "mouth_socket", "eye_socket_left", "eye_socket_right")
 FOLLOWER_GROUPS = ("lacrimal_fluid_left", "lacrimal_fluid_right", "eye_blend_left", "eye_blend_right",

@@ -20,8 +20,11 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
-from ..base.constants import SKIN_DATA_WEIGHT
 from ..base.errors import CalibrationError
+
+#: Skin relaxation: weight of the muscles' own displacement against the
+#: springs (a vertex has about six springs of weight 1).
+SKIN_DATA_WEIGHT = 8.0
 
 
 def edges_of(triangles: np.ndarray) -> np.ndarray:

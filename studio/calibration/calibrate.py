@@ -21,7 +21,7 @@ from functools import cached_property, partial
 
 import numpy as np
 
-from ..base.constants import CLEARANCE_RELAX_ROUNDS, N_FDP
+from ..base.constants import N_FDP
 from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
@@ -32,6 +32,14 @@ from .statistical import IdentityFitter
 from .untangle import Untangler, relax_towards
 
 log = logging.getLogger(__name__)
+
+#: What "met" means: the largest FDP error a calibration may leave (mm).
+CALIBRATION_FDP_TOLERANCE_MM = 0.1
+#: Where the fold fallback blends a caricature back towards its source, the
+#: skin is pushed out of the parts again and the blend repeated on any new
+#: folds, at most this many times (of the 100 benchmark faces at factor 2, 90
+#: need one blend, one two and two three; the limit leaves one spare).
+CLEARANCE_RELAX_ROUNDS = 4
 
 STAGES = ("a", "ab")
 

@@ -49,23 +49,53 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..base.constants import (
-    CLEARANCE_BAND_MM,
-    CLEARANCE_CONTACT_MM,
-    CLEARANCE_DONE_MM,
-    CLEARANCE_FACING,
-    CLEARANCE_FLOOR_MM,
-    CLEARANCE_ITERATIONS,
-    CLEARANCE_MM,
-    CLEARANCE_OFFSET_MM,
-    CLEARANCE_SCREEN_MM,
-    CLEARANCE_SIGMA_MM,
-    CLEARANCE_SPREAD,
-)
 from ..generic.mesh import GenericMesh
 from .rigid import RigidPart, kabsch
 
 log = logging.getLogger(__name__)
+
+#: Skin over the rigid parts. The generic
+#: eyeballs and teeth, put back rigidly, can be larger than the eyes and mouth
+#: the identity fit shaped the lids, cheeks and lips for (a third smaller at
+#: caricature factor 2), so skin may end up inside them and they show through.
+#: Skin within BAND (mm) of a part on the generic face and facing away from it
+#: is checked: normals' cosine above FACING, the outer skin over the part,
+#: not the lids' and lips' inner sides, which lie on the eyeballs and teeth
+#: unseen, nor the rims of the lids and lips (at 0.3 the lips' seam of
+#: database face 42 counted, where the teeth show through the parted lips).
+CLEARANCE_BAND_MM = 25.0
+CLEARANCE_FACING = 0.5
+#: Skin is over (or under) a part where it lies within OFFSET (mm) of the
+#: normal at its nearest part vertex; farther to the side (past the gums'
+#: edge, under the jaw) its height over the part means nothing. The band is
+#: wide because a caricature's skin slides far over the parts (a cheek 17 mm
+#: from the gums on the generic face lies on them at factor 2).
+CLEARANCE_OFFSET_MM = 3.0
+#: Each checked vertex must keep a height over the part of at least
+#: min(h0 - CONTACT, FLOOR), h0 its height on the generic face: skin over a
+#: part keeps FLOOR (mm) of tissue (at 0 the part shows through, in flecks
+#: between the vertices); skin lying on it (the lid margins and eye corners,
+#: h0 < CONTACT + FLOOR) may press in by up to CONTACT below its rest height,
+#: as the ICT identities themselves do by up to 1.7 mm. None of the 100
+#: database and 100 random faces the tests use breaks this (the closest keeps
+#: 0.09 mm more); caricatures at factor 2 do, by up to 10 mm.
+CLEARANCE_CONTACT_MM = 2.0
+CLEARANCE_FLOOR_MM = 0.15
+#: A vertex below its floor is pushed up to min(h0, CLEARANCE_MM); once the
+#: correction moves a vertex, it is pushed until within DONE (mm) of that.
+CLEARANCE_MM = 0.5
+CLEARANCE_DONE_MM = 0.05
+#: A vertex's height over a part changes by at most how far it moved relative
+#: to the part; skin that stays more than SCREEN (mm) above its goal by that
+#: bound is not looked up (the margin covers the discrete surface's error).
+CLEARANCE_SCREEN_MM = 0.5
+#: The pushes are spread over the skin around as a smooth field: Gaussians of
+#: radius max(SIGMA, SPREAD x the push) (mm), so the field's slope stays
+#: below 0.61 / SPREAD whatever the push (steeper fields fold the already
+#: squeezed triangles of a caricature); at most ITERATIONS rounds.
+CLEARANCE_SIGMA_MM = 4.0
+CLEARANCE_SPREAD = 1.5
+CLEARANCE_ITERATIONS = 12
 
 #: Groups of the generic mesh whose vertices are checked against the parts:
 #: the outer skin (the lids, cheeks, nose and lips are in it).

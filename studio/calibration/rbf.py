@@ -14,8 +14,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 
-from ..base.constants import RBF_SOFT_SHAPE_MM, RBF_STIFF_SHAPE_MM, RBF_STIFF_SMOOTHING
 from ..base.errors import CalibrationError
+
+#: Stage (b), the Hardy-multiquadric RBF with a linear term (scipy's
+#: ``multiquadric`` kernel sqrt(1 + (eps r)^2), eps = 1 / shape). First a
+#: stiff, smooth pass over all control points (large shape, small
+#: smoothing), then a soft, local pass that is exact at its points.
+RBF_STIFF_SHAPE_MM = 120.0
+RBF_STIFF_SMOOTHING = 1e-3
+RBF_SOFT_SHAPE_MM = 15.0
 
 
 def cardinal_matrix(centres: np.ndarray, points: np.ndarray, shape_mm: float,

@@ -18,6 +18,9 @@ from ..generic.mesh import GenericMesh, load_generic_mesh
 from ..base.datafile import load_versioned_toml, require
 from ..base.paths import generic_face_dir
 
+#: Rigid parts must keep edge lengths to this relative tolerance.
+RIGID_EDGE_TOLERANCE = 1e-3
+
 FILE_NAME = "parts.toml"
 
 

@@ -18,11 +18,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.constants import CALIBRATION_ITERATIONS, CALIBRATION_NOISE_MM, LOW_QUALITY_WEIGHT
 from ..base.errors import CalibrationError, StudioError
 from ..generic.feature_points import FeaturePointSet
 from ..generic.mesh import GenericMesh
 from .rigid import kabsch
+
+#: Stage (a), the statistical fit: the FDP residual is modelled as Gaussian
+#: noise of this SD (mm) against the N(0, 1) prior on each ICT identity
+#: weight; the ridge weight is its square. Feature points on rigid parts do
+#: not enter stage (a): the ICT modes scale eyes and teeth, the studio keeps
+#: them rigid, so those points do not follow the linear model.
+CALIBRATION_NOISE_MM = 0.1
+#: Relative weight of low-quality feature points in stage (a).
+LOW_QUALITY_WEIGHT = 0.5
+#: Alternations of rigid alignment and identity fit in stage (a) when the
+#: FDP set's pose is unknown (``pose="rigid"``).
+CALIBRATION_ITERATIONS = 4
 
 POSES = ("model", "rigid")
 

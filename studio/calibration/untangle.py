@@ -20,7 +20,14 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..base.constants import RELAX_ITERATIONS, RELAX_SIGMA_MM, UNTANGLE_RADII_MM
+#: Unfolding of flipped triangles: the smoothing radii (mm) tried in turn
+#: around each fold.
+UNTANGLE_RADII_MM = (0.75, 1.5, 3.0, 6.0)
+#: Where even that leaves folds and a fold-free version of the face exists (a
+#: caricature's source), the mesh blends back to it around each fold: a
+#: Gaussian of this radius (mm), halfway per round, at most this many rounds.
+RELAX_SIGMA_MM = 4.0
+RELAX_ITERATIONS = 30
 
 
 def triangle_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:

@@ -19,12 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.constants import CROWD_DISTANCE_EDGE, CROWD_MAX_TRIES_PER_FACE, CROWD_PLAN_BATCH
 from ..base.errors import StudioError
 from ..population.sampling import check_seed, check_sigma, truncated_normal_batch
 
-BATCH = CROWD_PLAN_BATCH
-MAX_TRIES_PER_FACE = CROWD_MAX_TRIES_PER_FACE
+#: Candidates planned per step, and candidates tried per face asked for
+#: before the limits are called too tight.
+BATCH = 2048
+MAX_TRIES_PER_FACE = 50
+#: Squared Mahalanobis distances this close to the limit are recomputed by
+#: direct differences, so no decision depends on how BLAS sums.
+CROWD_DISTANCE_EDGE = 1e-6
 #: Memory the plan holds per face (scores, measures, the distance search and
 #: the manifest rows: 10 million faces took about 15 GB).
 PLAN_BYTES_PER_FACE = 1500

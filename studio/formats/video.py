@@ -20,7 +20,6 @@ from PIL import Image
 from ..base.errors import StudioError
 from ..base.atomic import atomic_path
 
-VIDEO_SUFFIXES = (".mp4", ".gif")
 #: libx264's speed preset: "veryfast" takes about half the encoding time of
 #: the default "medium" for a slightly larger file at the same quality (CRF 23).
 X264_PRESET = "veryfast"

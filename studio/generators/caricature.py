@@ -27,10 +27,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration.rigid import kabsch
-from ..base.constants import (CARICATURE_ITERATIONS, CARICATURE_MAX_FACTOR, CARICATURE_OTHERS_WEIGHT,
-                         CARICATURE_SD_PER_MODE, CARICATURE_STEP_MM)
+from ..base.constants import CARICATURE_MAX_FACTOR
 from ..base.errors import StudioError
 from ..population.proportions import ProportionStats
+
+#: Gauss-Newton iterations of the proportions caricature.
+CARICATURE_ITERATIONS = 8
+#: Finite-difference step for the proportions' Jacobian (mm).
+CARICATURE_STEP_MM = 0.01
+#: Weight of the change against the proportions' targets: missing a target by
+#: one population SD costs as much as moving this many SD along a mode.
+CARICATURE_SD_PER_MODE = 10.0
+#: How firmly the proportions not being exaggerated keep their values,
+#: relative to the ones being changed.
+CARICATURE_OTHERS_WEIGHT = 0.3
 
 MODES = ("difference", "proportions")
 

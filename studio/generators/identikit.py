@@ -22,8 +22,6 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..calibration.rigid import RigidPart, rigid_consistent
-from ..base.constants import (IDENTIKIT_FD_STEP, IDENTIKIT_FTOL, IDENTIKIT_MAX_ITERATIONS, IDENTIKIT_MAX_MAHALANOBIS,
-                         IDENTIKIT_SLIDER_TOLERANCE, IDENTIKIT_SOFT_WEIGHT, IDENTIKIT_Z_LIMIT)
 from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet
 from ..population.database import FaceDatabase
@@ -32,6 +30,32 @@ from ..population.pca import FDPModel
 from .identikit_rules import Descriptor, IdentikitRules
 
 log = logging.getLogger(__name__)
+
+#: A slider request counts as met within this fraction of its population range.
+IDENTIKIT_SLIDER_TOLERANCE = 0.005
+#: Standardised PCA scores are bounded to ±this in the identikit solve (a face
+#: beyond it is no longer plausible, whatever it was asked to be).
+IDENTIKIT_Z_LIMIT = 4.0
+#: The identikit never returns a face farther than this from the mean face
+#: (Mahalanobis distance in the FDP model; the database's largest is about 8.1,
+#: its 99th percentile 7.3): beyond, requests are reported unmet instead.
+#: Faces at 11 still looked human (checked by eye; at 17 the teeth came
+#: through the cheeks), but extreme slider mixes near 11 left folded
+#: triangles after calibration more often and slowed it; at 9 some
+#: in-range slider mixes could no longer be met (one needed 9.6): 10 keeps
+#: the identikit just beyond the real population.
+IDENTIKIT_MAX_MAHALANOBIS = 10.0
+#: Stopping tolerance of the constrained solve on the objective |z|^2 / 2: a
+#: change of 1e-6 is far below what a face shows, and stricter values only
+#: make shape requests run into the iteration limit.
+IDENTIKIT_FTOL = 1e-6
+#: Iteration limit of one constrained (SLSQP) solve.
+IDENTIKIT_MAX_ITERATIONS = 60
+#: Finite-difference step of the constraint Jacobians, in z units.
+IDENTIKIT_FD_STEP = 1e-4
+#: Weight of the squared (range-scaled) misses in the softened solve, against
+#: 1/2 |z|^2: a miss of 1 % of a range costs as much as about 1.4 SD.
+IDENTIKIT_SOFT_WEIGHT = 1e4
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,6 @@ class AppearanceRules:
     default_eye_color: str
     brow_range: tuple[float, float]
     brow_default: float
-    brow_color: tuple[float, float, float]
 
     def skin(self, name: str) -> Swatch:
         return _swatch(self.skin_tones, name, "skin_tone")
@@ -218,8 +217,7 @@ def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = FILE_NAM
     if not 0 <= lo <= default <= hi <= 5:
         raise DataFileError(f"{label}: eyebrow_thickness needs 0 <= min <= default <= max <= 5")
     appearance = AppearanceRules(skins, require(app, "default_skin_tone", str, label), eyes,
-                                 require(app, "default_eye_color", str, label), (lo, hi), default,
-                                 _color(app.get("eyebrow_color"), f"{label} eyebrow_color"))
+                                 require(app, "default_eye_color", str, label), (lo, hi), default)
     if appearance.default_skin_tone not in {s.name for s in skins} or \
             appearance.default_eye_color not in {s.name for s in eyes}:
         raise DataFileError(f"{label}: the defaults must be among the listed choices")

@@ -8,7 +8,6 @@ gives the feature points of any deformed copy of the mesh.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from pathlib import Path
@@ -22,7 +21,6 @@ from ..base.datafile import load_versioned_toml, require
 from ..base.paths import generic_face_dir
 
 FILE_NAME = "feature_points.toml"
-_ID = re.compile(r"^(\d{1,2})\.(\d{1,2})$")
 _QUALITIES = ("high", "low")
 
 

@@ -16,11 +16,22 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..base.constants import PHOTO_ENCODER_RIDGE, PHOTO_ENCODER_SEED, PHOTO_ENCODER_VARIANCE, PHOTO_ENCODER_VIEWS
 from ..base.errors import StudioError
 
 if TYPE_CHECKING:
     from .fit import LandmarkModel
+
+#: The photo encoder's 2D eigen-space keeps this share of the database's
+#: landmark-shape variance.
+PHOTO_ENCODER_VARIANCE = 0.98
+#: Ridge weight of the encoder's regressors (on unit-variance codes, 500 faces).
+PHOTO_ENCODER_RIDGE = 1.0
+#: Training views per database face: one frontal and neutral, the others turned
+#: (yaw ±30°, pitch ±15°) with mild random expressions, so the estimate holds
+#: for photos that are not frontal.
+PHOTO_ENCODER_VIEWS = 4
+#: Seed of those views (the encoder is the same on every run).
+PHOTO_ENCODER_SEED = 20261215
 
 
 def normalise(points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:

@@ -28,12 +28,40 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from ..base.constants import (PHOTO_CONTOUR_BELOW_CHIN_MM, PHOTO_CONTOUR_NORMALS_EVERY, PHOTO_CONTOUR_RAY_DEG,
-                         PHOTO_CONTOUR_WEIGHT, PHOTO_EXPRESSION_PRIOR, PHOTO_FIT_ITERATIONS,
-                         PHOTO_IDENTITY_LIMIT, PHOTO_IDENTITY_PRIOR, PHOTO_LANDMARK_NOISE,
-                         PHOTO_MIN_VISIBLE)
+from ..base.constants import PHOTO_MIN_VISIBLE
 from ..base.errors import StudioError
 from ..generic.mesh import GenericMesh
+
+#: Alternations of camera, contour and shape solves.
+PHOTO_FIT_ITERATIONS = 8
+#: Ridge weight on the ICT identity weights (their prior is N(0, 1)), in units
+#: of one landmark's noise: 1 means one SD of a mode costs as much as one
+#: landmark off by its noise.
+PHOTO_IDENTITY_PRIOR = 1.0
+#: The fit keeps each identity weight within ±this many SD (the database's
+#: and the random generator's range): a photo never makes an implausible head.
+PHOTO_IDENTITY_LIMIT = 3.0
+#: L2 weight on expression weights (0..1) in the same units: expressions are
+#: rarer than identity variation and trade against it. Priors (1, 4), noise
+#: 1.5 % and the ±4 SD bound were chosen on a small grid over the synthetic
+#: test and the four annotated photos (1 % noise fits the photos closer but
+#: with identity weights far outside the population).
+PHOTO_EXPRESSION_PRIOR = 4.0
+#: Landmark noise assumed by the fit, as a share of the outer-eye-corner distance.
+PHOTO_LANDMARK_NOISE = 0.02
+#: Trust in the sliding contour landmarks relative to the others: where an
+#: annotator or a detector puts the outline varies most, and at full weight
+#: they pushed identities to the population's edge (photos' identity norm
+#: 10-14 at 1, 6-10 at 0.3, with the same reprojection error).
+PHOTO_CONTOUR_WEIGHT = 0.3
+#: How far below the chin (mm of the generic face) the contour band reaches:
+#: under the jaw, whose lower edge is the outline of a turned or raised head.
+PHOTO_CONTOUR_BELOW_CHIN_MM = 35.0
+#: Angle between the rays along which the face's outline is sought (degrees).
+PHOTO_CONTOUR_RAY_DEG = 1.0
+#: The band's normals (which side faces the camera) are recomputed every this
+#: many fit iterations (every 1, 2 or 4 gave the same benchmark errors).
+PHOTO_CONTOUR_NORMALS_EVERY = 4
 
 JAW = tuple(k for k in range(17) if k != 8)  #: sliding contour landmarks (the chin stays fixed)
 
@@ -74,7 +102,6 @@ class LandmarkModel:
         tris = local[mesh.triangles]
         tris = tris[(tris >= 0).all(axis=1)]
         self.band_triangles = tris
-        self.band_edges = np.unique(np.sort(np.r_[tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]], axis=1), axis=0)
         self._band_incidence = sp.csr_matrix(
             (np.ones(tris.size), (tris.ravel(), np.repeat(np.arange(len(tris)), 3))), shape=(len(band), len(tris)))
 

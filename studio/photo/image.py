@@ -13,9 +13,12 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from ..base.constants import PHOTO_MAX_MEGAPIXELS
 from ..base.errors import StudioError
 from ..base.datafile import read_bytes
+
+#: Photos larger than this many megapixels are refused before decoding (a
+#: guard against decompression bombs; a 50 MP camera photo is fine).
+PHOTO_MAX_MEGAPIXELS = 50.0
 
 #: Longest side of a photo, pixels. OpenCV and MediaPipe abort the process
 #: (SIGABRT, no message) on a side of 32,768 or more; no camera makes 16k.

@@ -20,13 +20,27 @@ from PIL import Image, ImageDraw
 from scipy.ndimage import binary_dilation, distance_transform_edt, map_coordinates, maximum_filter
 from scipy.spatial import cKDTree
 
-from ..base.constants import (PHOTO_TEXTURE_DEPTH_TOLERANCE_MM, PHOTO_TEXTURE_FACING_FULL, PHOTO_TEXTURE_FACING_MIN,
-                         PHOTO_TEXTURE_FOREHEAD_START, PHOTO_TEXTURE_SIZE, PHOTO_TEXTURE_SKIN_HUE,
-                         PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO)
 from ..calibration.untangle import triangle_normals
 from ..base.errors import StudioError
 from ..generic.mesh import GenericMesh
 from .fit import PhotoFit
+
+#: Width and height of the photo texture's skin tile, texels.
+PHOTO_TEXTURE_SIZE = 1024
+#: A surface point takes the photo's colour fully when its normal is within
+#: acos(FULL) of the view direction, not at all below acos(MIN) (grazing
+#: angles smear the photo).
+PHOTO_TEXTURE_FACING_MIN = 0.25
+PHOTO_TEXTURE_FACING_FULL = 0.6
+#: A point is hidden when the depth buffer has something this much nearer (mm).
+PHOTO_TEXTURE_DEPTH_TOLERANCE_MM = 5.0
+#: The forehead (from this many nose lengths above the brows' top) takes the
+#: photo only where it looks like the cheeks' skin: within this luminance
+#: ratio and this hue difference (sum over r, g, b of the chromaticity
+#: differences); twice as far, not at all (a fringe of hair, a hat).
+PHOTO_TEXTURE_FOREHEAD_START = 0.05
+PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO = 1.5
+PHOTO_TEXTURE_SKIN_HUE = 0.15
 
 SKIN = "M_Face"  #: the material whose UV tile the photo is baked into
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rigid import load_rigid_parts, place_rigid_parts
-from ..base.constants import DATABASE_SEED, DATABASE_SIGMA, DATABASE_SIZE, SUMMARY_PERCENTILES
+from ..base.constants import DATABASE_SEED
 from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
@@ -27,6 +27,14 @@ from .measures import MeasureSet, load_measures
 from .sampling import check_seed, check_sigma, truncated_normal_batch
 
 log = logging.getLogger(__name__)
+
+#: Default size and per-mode truncation (in SD) of the facial database drawn
+#: from the ICT identity space (its default seed, DATABASE_SEED, is in
+#: studio/base/constants.py: the CLI reads it too).
+DATABASE_SIZE = 500
+DATABASE_SIGMA = 3.0
+#: Percentiles reported for every measure.
+SUMMARY_PERCENTILES = (1, 5, 25, 50, 75, 95, 99)
 
 #: Largest database the CLI builds in one go.
 MAX_DATABASE_SIZE = 100_000

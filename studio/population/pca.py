@@ -18,9 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rigid import kabsch
-from ..base.constants import PCA_EXPLAINED_VARIANCE
 from ..base.errors import DataFileError, StudioError
 from .sampling import check_sigma, truncated_normal
+
+#: Fraction of the FDP variance the PCA model keeps (components chosen by it).
+PCA_EXPLAINED_VARIANCE = 0.98
 
 MODEL_FORMAT = "face-studio-fdp-model"
 MODEL_FORMAT_VERSION = 1

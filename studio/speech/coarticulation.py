@@ -19,9 +19,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.constants import (COARTICULATION_BLOCK_FRAMES, COARTICULATION_MIN_SCALE_S, COARTICULATION_REACH,
-                         COARTICULATION_REACH_SCALES)
 from .phonemes import IGNORED, TRANSPARENT, PhonemeTable
+
+#: Coarticulation (Cohen & Massaro dominance): a segment's dominance decays
+#: exponentially with a time constant of REACH x its length, at least
+#: MIN_SCALE (s): neighbours overlap, short sounds still reach their shape.
+COARTICULATION_REACH = 0.35
+COARTICULATION_MIN_SCALE_S = 0.025
+#: Coarticulation is computed over blocks of this many frames, each with the
+#: segments whose dominance reaches it: a dominance beyond REACH_SCALES time
+#: scales of its centre (below exp(-50) of its peak) is left out.
+COARTICULATION_BLOCK_FRAMES = 512
+COARTICULATION_REACH_SCALES = 50.0
 
 
 @dataclass(frozen=True)

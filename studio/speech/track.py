@@ -7,11 +7,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.constants import (AU_RADIANS, SPEECH_BLINK_CLOSE_S, SPEECH_BLINK_INTERVAL_S, SPEECH_BLINK_OPEN_S,
-                         SPEECH_BLINK_UPPER_SHARE, SPEECH_HEAD_PERIOD_S, SPEECH_HEAD_SD_DEG)
+from ..base.constants import AU_RADIANS
 from ..formats.fap_file import FapTrack
 from .coarticulation import mouth_track, segments
 from .phonemes import PhonemeTable, load_phoneme_table
+
+#: Blinks while speaking: intervals drawn uniformly in this range (s), each
+#: blink closing over CLOSE_S and opening over OPEN_S (a real blink's ~100
+#: and ~150 ms); the upper lids take this share of the closure (IRISD: the
+#: top and bottom FAPs summing to 1024 close the eye).
+SPEECH_BLINK_INTERVAL_S = (2.0, 6.0)
+SPEECH_BLINK_CLOSE_S = 0.1
+SPEECH_BLINK_OPEN_S = 0.15
+SPEECH_BLINK_UPPER_SHARE = 0.8
+#: Slight head motion: smooth noise of this SD per axis (pitch, yaw, roll, in
+#: degrees), with components slower than this period (s).
+SPEECH_HEAD_SD_DEG = (1.2, 1.5, 0.6)
+SPEECH_HEAD_PERIOD_S = 1.5
 
 LIDS = (19, 20, 21, 22)  # close_t_l, close_t_r, close_b_l, close_b_r eyelid (IRISD)
 HEAD = (48, 49, 50)  # head pitch, yaw, roll (AU)

@@ -23,10 +23,14 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..base.constants import SPEECH_MAX_CHARS, SPEECH_MAX_RATE_WPM, SPEECH_MIN_RATE_WPM
+from ..base.constants import SPEECH_MAX_CHARS
 from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
+
+#: Speaking rates espeak-ng accepts (words per minute; its default is 175).
+SPEECH_MIN_RATE_WPM = 80
+SPEECH_MAX_RATE_WPM = 450
 
 LIBRARY = "libespeak-ng.so.1"
 # espeak_AUDIO_OUTPUT, espeakINITIALIZE_*, espeak_EVENT_TYPE, espeak_POSITION_TYPE,
