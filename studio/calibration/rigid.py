@@ -18,6 +18,9 @@ from ..generic.mesh import GenericMesh, load_generic_mesh
 from ..base.datafile import DataFormat, entries, file_label, load_versioned_toml, require, table
 from ..base.paths import generic_face_dir
 
+#: Rigid parts must keep edge lengths to this relative tolerance.
+RIGID_EDGE_TOLERANCE = 1e-3
+
 FILE_NAME = "parts.toml"
 #: The kind of ``generic_face/parts.toml``.
 FORMAT = DataFormat("face-studio-rigid-parts", 1, "the rigid parts of the generic face", table(

@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base.constants import CROWD_SHARD_SIZE
 from ..base.checks import check_formats
 from ..base.errors import StudioError
 from ..base.atomic import TEMP_PREFIX, write_bytes_atomic
@@ -35,7 +34,8 @@ from .crowd_shard import CROWD_FORMATS, THUMBNAIL_SIZE, ShardJob, make_shard, pa
 log = logging.getLogger(__name__)
 
 CROWD_FORMAT = "face-studio-crowd"
-SHARD_SIZE = CROWD_SHARD_SIZE
+#: Faces per shard (one Dask task; its manifest part is written when all are done).
+SHARD_SIZE = 100
 #: Shards in flight per worker: enough to keep workers busy, little memory.
 IN_FLIGHT_PER_WORKER = 3
 #: Environment of each local worker process: one thread each for BLAS and the
