@@ -42,6 +42,7 @@ def fap_file(tmp_path_factory, clip):
     return write_fap(tmp_path_factory.mktemp("fap") / "clip.fap", clip)
 
 
+@pytest.mark.slow
 def test_expression_png_differs_from_neutral(capsys, tmp_path, face_file):
     code, out, _ = run_cli(capsys, "expression", face_file, "joy", "--intensity", 40, "--out", tmp_path / "joy.png",
                            "--size", 128)
@@ -55,6 +56,7 @@ def test_expression_png_differs_from_neutral(capsys, tmp_path, face_file):
     assert 0.002 < changed.mean() < 0.2  # the mouth and cheeks changed, not the whole picture
 
 
+@pytest.mark.slow
 def test_expression_mesh_export(capsys, tmp_path, face_file):
     import trimesh
 
@@ -64,6 +66,7 @@ def test_expression_mesh_export(capsys, tmp_path, face_file):
     assert len(scene.geometry) >= 6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (("rage",), "unknown expression 'rage'"),
     (("joy", "--intensity", "70"), "intensity must be 0..63"),
@@ -80,6 +83,7 @@ def test_expression_missing_face_file(capsys, tmp_path):
     assert code == 2 and "nobody.fdp.json" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_animate_to_gif_and_frames_folder(capsys, tmp_path, face_file, fap_file):
     code, out, _ = run_cli(capsys, "animate", face_file, "--fap", fap_file, "--out", tmp_path / "c.gif", "--size", 96)
     assert code == 0 and "(5 frames)" in out
@@ -93,6 +97,7 @@ def test_animate_to_gif_and_frames_folder(capsys, tmp_path, face_file, fap_file)
     assert np.abs(first - last).mean() > 2.0  # the head turned and the jaw opened
 
 
+@pytest.mark.slow
 def test_animate_to_mp4(capsys, tmp_path, face_file, fap_file):
     import subprocess
 
@@ -146,6 +151,7 @@ def _accessor(doc, blob, k):
     return out
 
 
+@pytest.mark.slow
 def test_animated_glb_plays_the_clip(capsys, tmp_path, studio, face_file, fap_file, clip):
     """The GLB is well formed, and its morph weights rebuild each frame of the rig."""
     code, _, _ = run_cli(capsys, "animate", face_file, "--fap", fap_file, "--out", tmp_path / "c.glb")
@@ -200,6 +206,7 @@ def test_animate_bad_viseme_in_a_late_frame_fails_before_rendering(capsys, tmp_p
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_animate_clamps_out_of_range_values_with_one_warning(capsys, tmp_path, face_file):
     t = FapTrack.empty(3, 25.0)
     t.values[:, 4] = 99999  # lower_t_midlip far beyond any face
@@ -229,6 +236,7 @@ def test_mp4_encoder_failure_is_one_clear_error(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_viseme_by_number_and_by_phoneme(capsys, tmp_path, face_file):
     code, _, _ = run_cli(capsys, "viseme", face_file, "10", "--out", tmp_path / "a.png", "--size", 96)
     assert code == 0
@@ -239,6 +247,7 @@ def test_viseme_by_number_and_by_phoneme(capsys, tmp_path, face_file):
     assert code == 0 and (tmp_path / "p.obj").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (("ZZ",), "unknown viseme 'ZZ'; give 1..14 or a phoneme: p b m"),
     (("15",), "unknown viseme '15'"),

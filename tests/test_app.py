@@ -46,6 +46,7 @@ def current(at: AppTest):
     return at.session_state[state.CURRENT]
 
 
+@pytest.mark.slow
 def test_main_script_runs_with_its_menu():
     at = AppTest.from_file("../studio/app/main.py", default_timeout=TIMEOUT).run()
     assert not at.exception
@@ -53,6 +54,7 @@ def test_main_script_runs_with_its_menu():
     assert any("Current face" in c.value for c in at.sidebar.caption)
 
 
+@pytest.mark.slow
 def test_random_page_follows_seed_and_choice():
     at = page_test("random")
     assert not at.exception and len(at.image) >= 3  # crowd sheet + two preview views
@@ -68,6 +70,7 @@ def test_random_page_follows_seed_and_choice():
     assert not at.exception
 
 
+@pytest.mark.slow
 def test_identikit_slider_becomes_a_request_others_follow(studio):
     at = page_test("identikit")
     assert not at.exception
@@ -84,6 +87,7 @@ def test_identikit_slider_becomes_a_request_others_follow(studio):
     assert any("set by you" in c.value for c in at.caption)
 
 
+@pytest.mark.slow
 def test_identikit_shapes_and_look(studio):
     at = page_test("identikit")
     at.selectbox(key="ik_cat_face_shape").set_value("square").run()
@@ -104,6 +108,7 @@ def test_identikit_shapes_and_look(studio):
     assert at.session_state["ik_fixed"] == {}
 
 
+@pytest.mark.slow
 def test_identikit_values_the_page_set_are_no_requests():
     # A rerun interrupted by quick moves makes the browser send back slider
     # positions the page had shown before: they must not become requests.
@@ -117,6 +122,7 @@ def test_identikit_values_the_page_set_are_no_requests():
     assert set(at.session_state["ik_fixed"]) == {"nose_length", "face_length"}
 
 
+@pytest.mark.slow
 def test_identikit_conflict_shows_what_is_unmet():
     at = page_test("identikit")
     for name, value in (("face_length", 0.0), ("forehead_height", 100.0), ("chin_length", 100.0)):
@@ -127,6 +133,7 @@ def test_identikit_conflict_shows_what_is_unmet():
     assert face.generator["unmet"] and np.isfinite(face.fdps).all()
 
 
+@pytest.mark.slow
 def test_export_page_without_and_with_a_face():
     at = page_test("export")
     assert not at.exception and "No face yet" in at.info[0].value
@@ -140,6 +147,7 @@ def test_export_page_without_and_with_a_face():
     assert "file name" in at.error[0].value
 
 
+@pytest.mark.slow
 def test_downloads_are_valid_files(studio):
     face = studio.identikit(positions={"mouth_width": 80.0}, appearance=studio.appearance("tan", "green"))
     files = state.downloads(face, "mine")
@@ -200,11 +208,13 @@ def test_app_command_checks_the_port():
             app_command(bad)
 
 
+@pytest.mark.slow
 def test_photo_page_waits_for_an_upload():
     at = page_test("photo")
     assert not at.exception and "Upload a photo" in at.info[0].value
 
 
+@pytest.mark.slow
 def test_photo_face_from_uploaded_bytes(studio, tmp_path):
     face = studio.random_faces(1, seed=4, sigma=2.0)[0]
     r = studio.renderer.render(face.vertices, "front", 480)
@@ -283,6 +293,7 @@ def _picture(at: AppTest, caption: str) -> str:
     return found[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["caricature", "expression"])
 def test_face_pages_without_a_face_say_how_to_make_one(name):
     at = page_test(name)
@@ -290,6 +301,7 @@ def test_face_pages_without_a_face_say_how_to_make_one(name):
     assert not at.image
 
 
+@pytest.mark.slow
 def test_caricature_page_factor_and_modes(studio):
     at = _with_a_face("caricature")
     assert not at.exception and not at.error
@@ -336,6 +348,7 @@ def test_caricature_page_factor_and_modes(studio):
     assert list(table.loc[table["exaggerated"], "name"]) == [name] and len(at.image) == 2
 
 
+@pytest.mark.slow
 def test_caricature_becomes_the_current_face_and_exports():
     at = _with_a_face("caricature")
     source = current(at)
@@ -356,6 +369,7 @@ def test_caricature_becomes_the_current_face_and_exports():
     assert current(at) is source and not at.success
 
 
+@pytest.mark.slow
 def test_expression_page_sliders_change_the_pictures():
     at = _with_a_face("expression")
     assert not at.exception and not at.error
@@ -378,6 +392,7 @@ def test_expression_page_sliders_change_the_pictures():
     assert not any(s.key.startswith("ex_ak_") for s in at.slider)  # the expander is closed: nothing built
 
 
+@pytest.mark.slow
 def test_expression_page_arkit_sliders():
     at = _with_a_face("expression")
     at.session_state["ex_arkit"] = True  # the expander opened
@@ -397,6 +412,7 @@ def test_expression_page_arkit_sliders():
     assert _picture(at, "ARKit: neutral") == rest
 
 
+@pytest.mark.slow
 def test_expression_pieces(studio):
     from studio.app.views import expression
 
@@ -423,6 +439,7 @@ def test_expression_pieces(studio):
     assert doc["meshes"][0]["extras"]["targetNames"] == names and len(names) == 66
 
 
+@pytest.mark.slow
 def test_speech_page_waits_for_a_face_then_speaks():
     from test_speech import HAVE_ESPEAK
 

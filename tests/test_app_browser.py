@@ -19,7 +19,7 @@ import trimesh
 
 from browser_session import browser_missing, move_slider, open_page, viewer_state
 
-pytestmark = [pytest.mark.browser, pytest.mark.render]
+pytestmark = [pytest.mark.browser, pytest.mark.render, pytest.mark.slow]
 
 
 browser_missing(skip_module=True)

@@ -63,6 +63,7 @@ def shapes(face):
     return face.blendshapes()
 
 
+@pytest.mark.slow
 def test_a_face_has_52_arkit_shapes_and_14_visemes(studio, face, shapes):
     names, fields = shapes
     arkit = [s.name for s in load_arkit_shapes()]
@@ -80,6 +81,7 @@ def test_a_face_has_52_arkit_shapes_and_14_visemes(studio, face, shapes):
     assert (peak > 0.5).all() and (peak < 60.0).all()
 
 
+@pytest.mark.slow
 def test_tongue_out_reaches_past_the_lips(studio, face, shapes):
     names, fields = shapes
     moved = face.vertices + fields[names.index("tongueOut")]
@@ -139,6 +141,7 @@ def rng_module():
     return np.random.default_rng(20261214)
 
 
+@pytest.mark.slow
 def test_blendshapes_command_writes_a_glb_a_reader_loads(capsys, tmp_path, face, shapes, textured_file):
     code, out, err = run(capsys, "blendshapes", textured_file, "--out", tmp_path / "face.glb")
     assert code == 0, err
@@ -166,6 +169,7 @@ def test_blendshapes_command_writes_a_glb_a_reader_loads(capsys, tmp_path, face,
     assert np.abs(base + target - want).max() < 1e-6
 
 
+@pytest.mark.slow
 def test_blendshapes_untextured_face(capsys, tmp_path, face):
     face.save(tmp_path, ("fdp",))
     code, out, err = run(capsys, "blendshapes", tmp_path / f"{face.name}.fdp.json", "--out", tmp_path / "o" / "f.glb")
@@ -175,6 +179,7 @@ def test_blendshapes_untextured_face(capsys, tmp_path, face):
     assert not gltf.images and all(p.attributes.COLOR_0 is not None for p in gltf.meshes[0].primitives)
 
 
+@pytest.mark.slow
 @needs_validator
 def test_blendshape_glbs_pass_the_khronos_validator(capsys, tmp_path, textured_file, face):
     face.save(tmp_path, ("fdp",))

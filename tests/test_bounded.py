@@ -73,6 +73,7 @@ def test_unconstrained_answer_is_least_squares(rng):
     assert not sol.at_lower.any() and not sol.at_upper.any()
 
 
+@pytest.mark.slow
 def test_speech_frames_solve_as_with_bvls(studio):
     """The FAP animator's warm-started solves give scipy's answers on a speech track."""
     from studio.animation.faps import FapFrame

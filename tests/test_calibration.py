@@ -24,11 +24,13 @@ def calibrated(calibrator, random_sets):
     return [calibrator.calibrate(x) for x in random_sets]
 
 
+@pytest.mark.slow
 def test_random_fdp_sets_are_met(calibrated):
     worst = max(r.max_error_mm for r in calibrated)
     assert len(calibrated) == 100 and worst < CALIBRATION_FDP_TOLERANCE_MM
 
 
+@pytest.mark.slow
 def test_no_flipped_triangles(calibrated, mesh):
     for r in calibrated:
         assert r.folds_left == 0
@@ -45,6 +47,7 @@ def _rigid_edges(mesh, parts):
     return out
 
 
+@pytest.mark.slow
 def test_rigid_parts_keep_their_shape(calibrated, mesh, studio):
     for edges in _rigid_edges(mesh, studio.parts):
         rest = np.linalg.norm(mesh.vertices[edges[:, 0]] - mesh.vertices[edges[:, 1]], axis=1)
@@ -183,6 +186,7 @@ class NoClearance:
         return self.real.measure(vertices)
 
 
+@pytest.mark.slow
 def test_ordinary_faces_are_untouched_by_the_clearance_step(calibrator, random_sets, database, monkeypatch):
     """Ordinary faces keep their skin over the eyeballs and teeth: the step
     finds nothing to do and hands the very same array back."""

@@ -149,6 +149,7 @@ def face_file(studio, tmp_path_factory):
     return face.save(folder, ("fdp",))[0]
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_caricature_command(capsys, face_file, tmp_path):
     code = main(["caricature", str(face_file), "--factor", "1.5", "--out", str(tmp_path / "c"), "--formats", "fdp,glb"])
@@ -163,10 +164,15 @@ def test_caricature_command(capsys, face_file, tmp_path):
     assert code == 0 and len(lines) == 20 and " SD " in lines[0]
 
 
+# the cases marked slow fail only after the face is loaded and the model is fitted
 @pytest.mark.parametrize("args, message", [
-    (["--factor", "nan"], "finite"), (["--factor", "-1"], "between 0"), (["--factor", "99"], "between 0"),
-    (["--factor", "x"], "not a number"), (["--factor", "2", "--top", "0"], "from 1 to 20"),
-    (["--factor", "2", "--proportions", "nose"], "unknown proportion"), ([], "--factor and --out"),
+    pytest.param(["--factor", "nan"], "finite", marks=pytest.mark.slow),
+    pytest.param(["--factor", "-1"], "between 0", marks=pytest.mark.slow),
+    pytest.param(["--factor", "99"], "between 0", marks=pytest.mark.slow),
+    (["--factor", "x"], "not a number"),
+    pytest.param(["--factor", "2", "--top", "0"], "from 1 to 20", marks=pytest.mark.slow),
+    pytest.param(["--factor", "2", "--proportions", "nose"], "unknown proportion", marks=pytest.mark.slow),
+    ([], "--factor and --out"),
     (["--factor", "2", "--name", "../x"], "file name")])
 def test_caricature_command_bad_input(capsys, face_file, tmp_path, args, message):
     code = main(["caricature", str(face_file), "--out", str(tmp_path / "bad"), *args] if args else
@@ -176,6 +182,7 @@ def test_caricature_command_bad_input(capsys, face_file, tmp_path, args, message
     assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_strong_caricatures_do_not_fold(studio):
     """At factor 2 the exaggerated lids and lips would fold the skin; the
@@ -235,6 +242,7 @@ def _rigid_parts_rigid(studio, vertices):
         assert np.abs(now / rest - 1).max() < RIGID_EDGE_TOLERANCE, part.name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("index", [8, 82])
 def test_extreme_caricatures_keep_the_skin_over_eyes_and_teeth(studio, index, monkeypatch):
     """Database faces 8 and 82 at factor 2: the identity fit shrinks their eyes
@@ -277,6 +285,7 @@ def _showing_through(studio, vertices, materials, size=512):
     return int((front & (skin > part + 0.3)).sum())
 
 
+@pytest.mark.slow
 @pytest.mark.render
 @pytest.mark.parametrize("index", [8, 82])
 def test_extreme_caricatures_show_no_sclera_or_gums_through_the_skin(studio, index, monkeypatch):

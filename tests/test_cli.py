@@ -37,6 +37,7 @@ def random_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_random_writes_every_format_sheet_and_manifest(random_run, calibrator):
     names = listing(random_run)
     assert names == ["contact_sheet.png", "face_0000", "face_0001", "face_0002", "manifest.json"]
@@ -52,6 +53,7 @@ def test_random_writes_every_format_sheet_and_manifest(random_run, calibrator):
     assert not list(random_run.rglob(".*tmp*"))
 
 
+@pytest.mark.slow
 def test_same_seed_gives_byte_identical_files(random_run, tmp_path):
     again = tmp_path / "again"
     assert cli.main(["random", "--count", "3", "--seed", "5", "--size", "96", "--out", str(again)]) == 0
@@ -61,6 +63,7 @@ def test_same_seed_gives_byte_identical_files(random_run, tmp_path):
         assert first[name] == second[name], name
 
 
+@pytest.mark.slow
 def test_a_face_does_not_depend_on_the_crowd_size(random_run, tmp_path):
     one = tmp_path / "one"
     assert cli.main(["random", "--count", "1", "--seed", "5", "--size", "96", "--formats", "fdp", "--out", str(one)]) == 0
@@ -103,6 +106,7 @@ def test_unwritable_output_folder(capsys, tmp_path):
     assert code == 2 and "cannot write to output folder" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_failure_mid_run_leaves_no_partial_files(capsys, tmp_path, monkeypatch):
     import studio.face as face_module
 
@@ -124,6 +128,7 @@ def test_failure_mid_run_leaves_no_partial_files(capsys, tmp_path, monkeypatch):
     assert not [p for p in tmp_path.iterdir() if p.name != "out"]  # no temporaries either
 
 
+@pytest.mark.slow
 def test_calibrate_an_fdp_file(capsys, tmp_path, random_sets):
     src = write_fdp_file(tmp_path / "mine.fdp.json", random_sets[4])
     code, stdout, _ = run_cli(capsys, "calibrate", str(src), "--out", str(tmp_path / "out"), "--size", "64")
@@ -160,6 +165,7 @@ def test_calibrate_nan_and_unknown_ids(capsys, tmp_path, random_sets):
     assert not (tmp_path / "o1").exists() and not (tmp_path / "o2").exists()
 
 
+@pytest.mark.slow
 def test_database_command(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "database", "--count", "25", "--seed", "3", "--out", str(tmp_path / "db"))
     assert code == 0
@@ -173,6 +179,7 @@ def test_info(capsys):
     assert code == 0 and "84" in stdout and "ES0 64.75" in stdout
 
 
+@pytest.mark.slow
 def test_gallery(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "gallery", "--out", str(tmp_path / "g"))
     assert code == 0

@@ -76,6 +76,7 @@ def test_parse_range():
             parse_range(bad)
 
 
+@pytest.mark.slow
 def test_local_run_resumes_and_refuses_another_crowd(studio, tmp_path):
     out = tmp_path / "crowd"
     first = run_crowd(studio, out, 12, seed=1, formats=("fdp", "png"), shard_size=5, local=True)
@@ -97,6 +98,7 @@ def test_local_run_resumes_and_refuses_another_crowd(studio, tmp_path):
     assert any("checksum" in p for p in verify_crowd(out)[1])
 
 
+@pytest.mark.slow
 def test_same_crowd_whatever_the_workers(studio, tmp_path):
     """Same seed and count on one and on two Dask workers: byte-identical manifests and files."""
     runs = []
@@ -109,6 +111,7 @@ def test_same_crowd_whatever_the_workers(studio, tmp_path):
     assert (runs[0] / "manifest.parquet").read_bytes() == (runs[1] / "manifest.parquet").read_bytes()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_kill_minus_nine_then_resume(tmp_path, seed):
     """Kill the whole run (driver and workers) at a random moment, start it again:
@@ -156,6 +159,7 @@ def test_crowd_cli_bad_input_writes_nothing(capsys, tmp_path):
     assert sorted(p.name for p in (tmp_path / "busy").iterdir()) == ["notes.txt"]
 
 
+@pytest.mark.slow
 def test_crowd_on_an_existing_cluster(studio, tmp_path):
     """--scheduler: the shards go to a cluster someone else started."""
     from dask.distributed import LocalCluster
@@ -171,12 +175,14 @@ def test_crowd_on_an_existing_cluster(studio, tmp_path):
     assert verify_crowd(tmp_path / "c") == (6, [])
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_a_one_line_error(capsys, tmp_path):
     code, _, err = run_cli(capsys, "crowd", "--count", "2", "--out", tmp_path / "c", "--formats", "fdp",
                            "--scheduler", "tcp://127.0.0.1:9")
     assert code == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_workers_start_under_a_foreign_main_script(studio, tmp_path, monkeypatch):
     """Spawned workers re-run the parent's __main__: under Streamlit (or after an
     AppTest) that is a page script, which must not stop the workers."""

@@ -49,6 +49,7 @@ def test_fdps_follow_the_identity_weights(database):
     np.testing.assert_allclose(identity_fdps(database.coefficients[:3]), database.fdps[:3], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_write_tables_statistics_and_plot(tmp_path):
     db = build_database(30, seed=1, sigma=3.0)
     files = db.write(tmp_path / "db")

@@ -135,6 +135,7 @@ def face_vertices(studio):
     return np.asarray(studio.random_faces(2, seed=3)[1].vertices, dtype=np.float64)
 
 
+@pytest.mark.slow
 def test_rebuilt_scenes_and_misaligned_vertices_render_the_same_pixels(mesh, fdps, face_vertices):
     import pyrender
 

@@ -82,6 +82,7 @@ def test_mixes_are_linear_and_zero_is_neutral(face):
     np.testing.assert_allclose(both, half + 0.5 * (face.expression_mix({"surprise": 1.0}) - rest), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_displacement_and_muscle_versions_agree(studio, face):
     """Both come from the same action units: the feature points move alike."""
     pos = studio.feature_points.positions
@@ -122,6 +123,7 @@ def face_file(face, tmp_path_factory):
     return folder / f"{face.name}.fdp.json"
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_expression_mix_command(capsys, tmp_path, face_file):
     code, out, err = run(capsys, "expression-mix", face_file, "joy=0.6", "surprise=0.3", "--out", tmp_path / "m",

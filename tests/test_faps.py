@@ -48,6 +48,7 @@ def _fdp_motion(animator, track):
     return [rig.fdps.positions(v) - p0 for v in animator.frames(track)]
 
 
+@pytest.mark.slow
 def test_open_jaw_moves_the_chin_by_its_value_in_mns(faces):
     for face, animator in faces:
         motion = _fdp_motion(animator, _track({3: 600}))[0]
@@ -55,6 +56,7 @@ def test_open_jaw_moves_the_chin_by_its_value_in_mns(faces):
         assert drop == pytest.approx(600 * animator.rig.fapu.units["MNS"], rel=0.02)
 
 
+@pytest.mark.slow
 def test_eyelid_pair_summing_to_1024_closes_the_eye(faces):
     face, animator = faces[0]
     f = animator.rig.fdps
@@ -63,6 +65,7 @@ def test_eyelid_pair_summing_to_1024_closes_the_eye(faces):
     assert abs(p[f.index("3.1"), 1] - p[f.index("3.3"), 1]) < 1.0
 
 
+@pytest.mark.slow
 def test_point_faps_move_their_points(generic_animator):
     f = generic_animator.rig.fdps
     mns = generic_animator.rig.fapu.units["MNS"]
@@ -74,6 +77,7 @@ def test_point_faps_move_their_points(generic_animator):
     assert motion[f.index("4.1"), 1] == pytest.approx(120 * ens, rel=0.35)
 
 
+@pytest.mark.slow
 def test_faps_beyond_the_muscles_range_saturate(generic_animator):
     """Asking more than the muscles can give moves the point as far as they go, no farther."""
     f = generic_animator.rig.fdps
@@ -84,6 +88,7 @@ def test_faps_beyond_the_muscles_range_saturate(generic_animator):
     assert lifts[2] < 15.0
 
 
+@pytest.mark.slow
 def test_the_same_fap_stream_moves_every_face_alike_in_fapu(faces):
     track = _track({3: 400, 12: 150, 13: 150, 19: 300, 20: 300, 31: 200, 32: 200, 53: 80, 54: 80})
     per_face = []
@@ -100,6 +105,7 @@ def test_the_same_fap_stream_moves_every_face_alike_in_fapu(faces):
     assert np.all(np.abs(per_face - ref) <= 0.10 * np.abs(ref) + 1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", EXPRESSIONS)
 def test_expressions_do_not_collide(faces, name):
     for face, animator in faces:
@@ -110,6 +116,7 @@ def test_expressions_do_not_collide(faces, name):
         assert np.abs(v - animator.rig.rest).max() > 2.0  # the face really moved
 
 
+@pytest.mark.slow
 def test_jaw_fully_open_does_not_collide(faces):
     for face, animator in faces:
         v = next(animator.frames(_track({3: 1080})))
@@ -117,6 +124,7 @@ def test_jaw_fully_open_does_not_collide(faces):
         assert report.ok, report.problems
 
 
+@pytest.mark.slow
 def test_visemes_shape_the_mouth(generic_animator):
     f = generic_animator.rig.fdps
     gap = lambda v: f.positions(v)[f.index("2.2"), 1] - f.positions(v)[f.index("2.3"), 1]  # noqa: E731
@@ -128,6 +136,7 @@ def test_visemes_shape_the_mouth(generic_animator):
     assert width(generic_animator.viseme(12)) > width(rest) + 2  # I: spread
 
 
+@pytest.mark.slow
 def test_expression_arguments_are_checked(generic_animator):
     with pytest.raises(StudioError, match="unknown expression 'glee'"):
         generic_animator.expression("glee")
@@ -201,6 +210,7 @@ def test_high_level_faps_out_of_range(viseme, expression, message):
         check_frame(frame)
 
 
+@pytest.mark.slow
 def test_trajectory_reproduces_feature_point_motion(generic_animator, tmp_path):
     rig = generic_animator.rig
     f = rig.fdps

@@ -13,6 +13,7 @@ CASES = 150
 TARGETS = {t.name: t for t in targets()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TARGETS))
 def test_parser_survives_mutated_files(name, tmp_path):
     outcome = fuzz(TARGETS[name], CASES, tmp_path)

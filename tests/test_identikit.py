@@ -194,6 +194,7 @@ def _random_request(space: IdentikitSpace, rng) -> dict:
     return {"positions": positions, "values": values}
 
 
+@pytest.mark.slow
 def test_random_requests_are_met_by_plausible_faces(space, rng):
     distances = []
     for trial in range(40):
@@ -212,6 +213,7 @@ def test_random_requests_are_met_by_plausible_faces(space, rng):
     assert np.median(distances) <= np.percentile(space.database_mahalanobis, 90)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("face_shape, chin_shape", list(itertools.product(FACE_SHAPES, CHIN_SHAPES)))
 def test_every_shape_combination_is_met(studio, space, face_shape, chin_shape):
     face = studio.identikit(categories={"face_shape": face_shape, "chin_shape": chin_shape})
@@ -230,6 +232,7 @@ def test_shapes_and_sliders_together(studio, space):
     assert space.label(face.fdps, "face_shape") == "heart" and space.label(face.fdps, "chin_shape") == "pointed"
 
 
+@pytest.mark.slow
 def test_contradictory_requests_give_a_face_and_say_what_is_unmet(studio, space):
     face = studio.identikit(positions=CONTRADICTION)
     assert np.isfinite(face.fdps).all()
@@ -251,6 +254,7 @@ def test_contradictory_requests_give_a_face_and_say_what_is_unmet(studio, space)
     assert np.isfinite(face.vertices).all()
 
 
+@pytest.mark.slow
 def test_unmet_requests_are_kept_in_the_fdp_file(studio, tmp_path):
     face = studio.identikit(positions=CONTRADICTION, name="odd")
     (path,) = face.save(tmp_path / "odd", formats=("fdp",))
@@ -260,6 +264,7 @@ def test_unmet_requests_are_kept_in_the_fdp_file(studio, tmp_path):
     assert set(doc.generator["requests"]["values"]) == set(CONTRADICTION)
 
 
+@pytest.mark.slow
 def test_a_symmetric_population_gives_mirror_symmetric_faces(studio):
     """With a left-right symmetric model (database and its mirror image) the
     most plausible face meeting a request is mirror-symmetric: every measure is."""
@@ -430,6 +435,7 @@ def test_fdp_file_keeps_the_appearance(studio, tmp_path):
 NO_RENDER = "fdp,obj,glb,ply"
 
 
+@pytest.mark.slow
 def test_cli_identikit_writes_a_face(capsys, tmp_path, space):
     out = tmp_path / "kit"
     code, stdout, err = run_cli(capsys, "identikit", "--set", "nose_length=70%", "--set", "face_shape=oval",
@@ -448,6 +454,7 @@ def test_cli_identikit_writes_a_face(capsys, tmp_path, space):
     assert dict(doc.appearance.names)["skin_tone"] == "tan"
 
 
+@pytest.mark.slow
 def test_cli_identikit_warns_about_unmet_requests(capsys, tmp_path):
     out = tmp_path / "odd"
     sets = [x for name, p in CONTRADICTION.items() for x in ("--set", f"{name}={p:g}%")]

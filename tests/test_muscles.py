@@ -189,6 +189,7 @@ def test_eyes_turn_rigidly_and_lids_close(rig, fdps):
     assert p1[fdps.index("3.5"), 0] > p0[fdps.index("3.5"), 0] + 3  # pupil turned to the subject's left
 
 
+@pytest.mark.slow
 def test_muscles_follow_the_calibration(studio):
     face = studio.random_faces(1, seed=21, sigma=2.5)[0]
     rig = FaceRig(face.vertices)

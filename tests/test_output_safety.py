@@ -131,6 +131,7 @@ def test_non_empty_folder_message_names_the_rule(capsys, world, face_file):
     assert "is not empty" in err and "'a.txt'" in err and "--force" in err and "calibrate" in err
 
 
+@pytest.mark.slow
 def test_own_earlier_output_is_replaced_and_force_adds_beside_the_users_files(capsys, world, face_file):
     code, _, err = run_cli(capsys, "calibrate", face_file, "--formats", "ply,png", "--size", "64", "--out", "o")
     assert code == 0, err
@@ -157,6 +158,7 @@ def test_own_earlier_output_is_replaced_and_force_adds_beside_the_users_files(ca
     assert code == 2
 
 
+@pytest.mark.slow
 def test_links_are_written_through_never_replaced(capsys, world, face_file):
     (world / "empty").mkdir()
     os.symlink(world / "empty", world / "link_to_empty")
@@ -167,6 +169,7 @@ def test_links_are_written_through_never_replaced(capsys, world, face_file):
     assert not [p for p in world.iterdir() if p.name.startswith(".")]  # no hidden leftovers
 
 
+@pytest.mark.slow
 def test_dot_and_long_names(capsys, tmp_path, face_file, monkeypatch):
     (tmp_path / "here").mkdir()
     monkeypatch.chdir(tmp_path / "here")
@@ -201,6 +204,7 @@ def test_identikit_name_is_a_file_name_not_a_path(capsys, tmp_path, monkeypatch)
         check_name("x/y")
 
 
+@pytest.mark.slow
 def test_failed_run_leaves_nothing_not_even_parents(capsys, tmp_path, face_file, monkeypatch):
     import studio.face as face_module
     import studio.io.mesh_export as mesh_export

@@ -160,6 +160,7 @@ def test_landmark_file_kinds(tmp_path):
 
 
 # --- the fit ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_fit_reproduces_synthetic_faces(studio, lmodel, rng):
     fdps = studio.feature_points
     rows = [i for i, pid in enumerate(fdps.ids) if pid.split(".")[0] in FACE_GROUPS]
@@ -219,6 +220,7 @@ def test_fit_rejects_bad_landmarks(lmodel, points, message):
 
 
 # --- the eigen-encoding first estimate ---------------------------------------------
+@pytest.mark.slow
 def test_encoding_ignores_position_size_and_roll(studio, lmodel, rng):
     enc = studio.photo_encoder
     s = synthetic_face(lmodel, rng, yaw_max=0, pitch_max=0)
@@ -228,6 +230,7 @@ def test_encoding_ignores_position_size_and_roll(studio, lmodel, rng):
     np.testing.assert_allclose(enc.code(moved), enc.code(s.landmarks), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_encoding_beats_the_mean_face_on_model_faces(studio, lmodel, rng):
     enc, fdps, mesh = studio.photo_encoder, studio.feature_points, studio.mesh
     rows = [i for i, pid in enumerate(fdps.ids) if pid.split(".")[0] in FACE_GROUPS]
@@ -251,6 +254,7 @@ def test_encoding_beats_the_mean_face_on_model_faces(studio, lmodel, rng):
     assert m["fit from encoder"] < 0.7 * m["mean"] and m["fit"] < 0.7 * m["mean"]
 
 
+@pytest.mark.slow
 def test_a_profile_photo_improves_the_depth(studio, lmodel, rng):
     """Front and profile of one person, fitted with one identity (after
     Fratarcangeli et al.), recover the face better than the front alone."""

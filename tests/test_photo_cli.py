@@ -55,6 +55,7 @@ def run(capsys, *args):
     return code, out.out, out.err
 
 
+@pytest.mark.slow
 def test_photo_with_given_landmarks(capsys, rendered, tmp_path, studio):
     face, image, pts = rendered
     code, out, err = run(capsys, "photo", image, "--landmarks", pts, "--out", tmp_path / "o", "--formats", "fdp,glb")
@@ -76,6 +77,7 @@ def test_photo_with_given_landmarks(capsys, rendered, tmp_path, studio):
     assert err_fit < 0.8 * err_mean
 
 
+@pytest.mark.slow
 @needs_detector
 def test_photo_with_detected_landmarks(capsys, rendered, tmp_path):
     _, image, _ = rendered
@@ -93,7 +95,7 @@ def _write(path, data):
 
 
 @pytest.mark.parametrize("case", ["not_image", "truncated", "bomb", "landmarks_67", "landmarks_outside",
-                                  "face_index_with_file", "missing"])
+                                  pytest.param("face_index_with_file", marks=pytest.mark.slow), "missing"])
 def test_photo_bad_input(capsys, rendered, tmp_path, case):
     _, image, pts = rendered
     args = ["photo", image, "--out", tmp_path / "x"]
@@ -130,6 +132,7 @@ def test_photo_bad_input(capsys, rendered, tmp_path, case):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 @needs_detector
 def test_photo_without_a_face(capsys, tmp_path):
     blank = tmp_path / "wall.png"
@@ -139,6 +142,7 @@ def test_photo_without_a_face(capsys, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 @needs_detector
 def test_photo_face_index_out_of_range(capsys, rendered, tmp_path):
     _, image, _ = rendered
@@ -146,6 +150,7 @@ def test_photo_face_index_out_of_range(capsys, rendered, tmp_path):
     assert code == 2 and "1 face(s) found" in err
 
 
+@pytest.mark.slow
 def test_photo_texture_is_baked_and_exported(capsys, rendered, tmp_path, studio):
     face, image, pts = rendered
     code, _, err = run(capsys, "photo", image, "--landmarks", pts, "--out", tmp_path / "t", "--formats", "obj,glb")
@@ -211,6 +216,7 @@ def rendered_profile(studio, rendered, tmp_path_factory):
     return path, folder / "side.json", int(near.sum())
 
 
+@pytest.mark.slow
 def test_photo_with_a_profile(capsys, rendered, rendered_profile, tmp_path, studio):
     _face, image, pts = rendered
     side, side_marks, seen = rendered_profile
@@ -232,6 +238,7 @@ def test_photo_with_a_profile(capsys, rendered, rendered_profile, tmp_path, stud
     assert (tmp_path / "p" / "profile_landmarks.png").exists()
 
 
+@pytest.mark.slow
 def test_photo_profile_bad_input(capsys, rendered, rendered_profile, tmp_path):
     _face, image, pts = rendered
     side, side_marks, _ = rendered_profile
@@ -275,6 +282,7 @@ def _variant(color: np.ndarray, kind: str, folder) -> tuple:
     return path
 
 
+@pytest.mark.slow
 @needs_detector
 @pytest.mark.parametrize("kind", ["grey", "cmyk", "rgba", "exif"])
 def test_photo_reads_grey_cmyk_rgba_and_exif_rotated(capsys, studio, tmp_path, kind):

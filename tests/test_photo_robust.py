@@ -76,6 +76,7 @@ def test_backends(monkeypatch):
 IMAGE = np.zeros((64, 64, 3), np.uint8)
 
 
+@pytest.mark.slow
 def test_a_native_crash_in_the_worker_is_contained(test_backends):
     with pytest.raises(StudioError) as crash:
         detect.detect_faces(IMAGE, "test-abort", isolated=True)
@@ -95,6 +96,7 @@ def test_the_worker_hands_back_errors_and_warnings(test_backends):
     assert np.array_equal(found[0].landmarks, FIXED)
 
 
+@pytest.mark.slow
 def test_the_worker_starts_again_after_being_killed(test_backends):
     detect.detect_faces(IMAGE, "test-fixed", isolated=True)
     process = detect._WORKER._process
@@ -122,6 +124,7 @@ def rendered(studio, tmp_path_factory):
     return path, r.color, uv - 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.render
 @needs_detector
 def test_isolated_detection_gives_the_same_landmarks(rendered):
@@ -133,6 +136,7 @@ def test_isolated_detection_gives_the_same_landmarks(rendered):
     np.testing.assert_array_equal(there[0].box, here[0].box)
 
 
+@pytest.mark.slow
 @pytest.mark.render
 @needs_detector
 def test_mediapipe_aborting_on_a_wide_image_is_contained(rendered):
@@ -145,6 +149,7 @@ def test_mediapipe_aborting_on_a_wide_image_is_contained(rendered):
     assert len(detect.detect_faces(pixels, "mediapipe", isolated=True)) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.render
 @needs_detector
 def test_the_app_survives_a_detector_crash(rendered, monkeypatch):
@@ -206,6 +211,7 @@ def run(capsys, *args):
     return code, out.out, out.err
 
 
+@pytest.mark.slow
 @pytest.mark.render
 @pytest.mark.parametrize("kind, seed", [("uniform", 1), ("uniform", 2), ("blob", 3), ("shuffled", 4)])
 def test_noise_landmarks_are_refused(capsys, studio, blank, tmp_path, kind, seed):
@@ -216,6 +222,7 @@ def test_noise_landmarks_are_refused(capsys, studio, blank, tmp_path, kind, seed
     assert out == "" and not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_face_landmarks_are_accepted_without_warnings(capsys, studio, blank, tmp_path):
     pts = tmp_path / "face.pts"
@@ -236,6 +243,7 @@ def _jittered(studio) -> np.ndarray:
     return face + np.random.default_rng(JITTER_SEED).normal(0, 0.1 * iod, face.shape)
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_badly_marked_landmarks_are_kept_with_a_warning(capsys, studio, blank, tmp_path):
     pts = tmp_path / "rough.pts"
@@ -255,12 +263,14 @@ def _fit(studio, landmarks):
                      encoder=studio.photo_encoder)
 
 
+@pytest.mark.slow
 def test_synthetic_faces_pass_the_check(studio):
     for seed in range(20, 30):
         result = _fit(studio, _face_landmarks(studio, seed, yaw_max=45, pitch_max=25, noise_px=2.0))
         assert result.warnings == () and result.nme() < NME_WARN / 2
 
 
+@pytest.mark.slow
 def test_a_head_turned_away_is_refused_and_a_far_turn_warned(studio):
     fit = _fit(studio, _face_landmarks(studio, 8)).fit
     away = dataclasses.replace(fit, rotation=rotation_yaw_pitch(0.0, -110.0))  # the tester's pitch -93 and more

@@ -129,6 +129,7 @@ def test_draft_frames_match_antialiased_ones(mesh):
     assert (diff > 40).mean() < 0.02 and np.abs(smooth - draft).mean() < 1.5
 
 
+@pytest.mark.slow
 def test_pupils_are_dark_on_every_face(studio):
     # Regression: on about one face in four the eye-socket skin behind the
     # eyeball showed skin-coloured through the pupil opening.

@@ -29,6 +29,7 @@ def _close(a, b):
     return d.max() <= MAX_LEVEL_DIFFERENCE and (d > 0).mean() <= MAX_DIFFERENT_FRACTION
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("view, size", [("front", 128), ("three_quarter", 160), ("profile", 96)])
 def test_sequence_frames_match_the_still_renderer(posed, view, size):
     face, poses = posed
@@ -43,6 +44,7 @@ def test_sequence_frames_match_the_still_renderer(posed, view, size):
     assert np.abs(frames[0].astype(int) - frames[2].astype(int)).max() > 40
 
 
+@pytest.mark.slow
 def test_sequence_with_vertex_colours(posed, mesh):
     face, poses = posed
     colors = np.tile([0.2, 0.6, 0.3], (mesh.n_vertices, 1))
@@ -55,6 +57,7 @@ def test_sequence_with_vertex_colours(posed, mesh):
     assert frame[48, 48, 1] > frame[48, 48, 0]
 
 
+@pytest.mark.slow
 def test_sequences_from_another_thread_and_after_closing(posed):
     face, poses = posed
     out = {}
@@ -83,6 +86,7 @@ def test_bad_sequence_arguments(kwargs, message):
         default_renderer().sequence(**kwargs)
 
 
+@pytest.mark.slow
 def test_bad_sequence_vertices(posed, mesh):
     face, poses = posed
     with face.frame_sequence("front", 64) as seq:

@@ -44,6 +44,7 @@ def _streams(path, size):
     return len(video) // (size * size), len(audio) // 2
 
 
+@pytest.mark.slow
 def test_speak_writes_a_clip_with_sound_and_its_track(capsys, tmp_path, face_file):
     outs = [tmp_path / "c.mp4", tmp_path / "c.fap", tmp_path / "c.wav"]
     code, out, err = run(capsys, "speak", face_file, "Hello there, my friend. Papa bought a map.",
@@ -85,6 +86,7 @@ def test_speak_lists_voices(capsys, face_file):
     assert code == 0 and "gmw/en-US" in out and len(out.splitlines()) > 50
 
 
+@pytest.mark.slow
 def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
     """At each p/b/m centre, and in the clip's frame nearest it, the inner lips
     meet; at open vowels the jaw opens."""
@@ -124,6 +126,7 @@ def test_bilabials_close_the_lips_and_vowels_open_the_jaw(studio, face_file):
     assert checked[1] >= 8 and checked[10] >= 3
 
 
+@pytest.mark.slow
 def test_ten_thousand_characters_stream_to_an_mp4(studio, tmp_path, face_file, monkeypatch):
     """A 10,000-character text (about 11 minutes of speech) becomes an MP4 frame
     by frame: the rig state of a frame is solved only just before it is encoded,
