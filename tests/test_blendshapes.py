@@ -16,6 +16,8 @@ from studio.base.errors import DataFileError
 from studio.base.paths import data_root
 from studio.formats.face_files import write_face_files
 from studio.generators.provenance import PhotoProvenance
+from studio.base.output import OutputFolder
+from studio.formats.face_files import save_face
 
 VALIDATOR = data_root() / "tools" / "gltf_validate.js"
 HAVE_VALIDATOR = shutil.which("node") is not None and (data_root() / "tools" / "node_modules" / "gltf-validator").is_dir()
@@ -170,7 +172,7 @@ def test_blendshapes_command_writes_a_glb_a_reader_loads(capsys, tmp_path, face,
 
 @pytest.mark.slow
 def test_blendshapes_untextured_face(capsys, tmp_path, face):
-    face.save(tmp_path, ("fdp",))
+    save_face(face, OutputFolder(tmp_path, "face"), ("fdp",))
     code, out, err = run(capsys, "blendshapes", tmp_path / f"{face.name}.fdp.json", "--out", tmp_path / "o" / "f.glb")
     assert code == 0, err
     assert out.rstrip().endswith("14 visemes)")
@@ -181,7 +183,7 @@ def test_blendshapes_untextured_face(capsys, tmp_path, face):
 @pytest.mark.slow
 @needs_validator
 def test_blendshape_glbs_pass_the_khronos_validator(capsys, tmp_path, textured_file, face):
-    face.save(tmp_path, ("fdp",))
+    save_face(face, OutputFolder(tmp_path, "face"), ("fdp",))
     files = []
     for k, source in enumerate((textured_file, tmp_path / f"{face.name}.fdp.json")):
         files.append(tmp_path / f"f{k}.glb")
@@ -195,7 +197,7 @@ def test_blendshape_glbs_pass_the_khronos_validator(capsys, tmp_path, textured_f
 
 @pytest.mark.parametrize("out, message", [("f.obj", "use a .glb file"), ("f.GLTF", "use a .glb file")])
 def test_blendshapes_bad_output_writes_nothing(capsys, tmp_path, face, out, message):
-    face.save(tmp_path / "in", ("fdp",))
+    save_face(face, OutputFolder(tmp_path / "in", "face"), ("fdp",))
     code, _, err = run(capsys, "blendshapes", tmp_path / "in" / f"{face.name}.fdp.json", "--out", tmp_path / out)
     assert code == 2 and message in err and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]

@@ -25,6 +25,8 @@ from studio.population.measures import load_measures
 from studio.population.pca import fit_fdp_model
 from studio.generic.appearance import Appearance
 from studio.formats.face_files import read_face
+from studio.base.output import OutputFolder
+from studio.formats.face_files import save_face
 
 #: The accuracy the identikit promises: a met slider is within this share of its population range.
 ACCURACY = 0.02
@@ -258,7 +260,7 @@ def test_contradictory_requests_give_a_face_and_say_what_is_unmet(studio, space)
 @pytest.mark.slow
 def test_unmet_requests_are_kept_in_the_fdp_file(studio, tmp_path):
     face = studio.identikit(positions=CONTRADICTION, name="odd")
-    (path,) = face.save(tmp_path / "odd", formats=("fdp",))
+    (path,) = save_face(face, OutputFolder(tmp_path / "odd", "face"), ("fdp",))
     doc = read_fdp_file(path)
     assert doc.generator["name"] == "identikit"
     assert doc.generator["unmet"] == face.provenance.to_dict()["unmet"] and doc.generator["unmet"]

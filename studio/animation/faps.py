@@ -164,10 +164,10 @@ def load_au_presets() -> dict[str, tuple[dict[str, float], dict[str, float]]]:
     A contraction of a muscle the rig does not have is refused (it would be
     dropped without a word when the presets are mixed).
     """
-    from .fit import PRESETS_FILE, PRESETS_FORMAT
+    from .fit import PRESETS_FORMAT
     from .muscles import load_actuators, load_muscles
 
-    source = generic_face_dir() / PRESETS_FILE
+    source = generic_face_dir() / "au_presets.toml"
     doc = load_versioned_toml(source, PRESETS_FORMAT)
     label = file_label(source)
     muscles = tuple(m.name for m in load_muscles() + load_actuators())
