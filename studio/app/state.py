@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import streamlit as st
 
+from ..base.checks import clean_stem
 from ..face import Face
 from ..formats.face_files import FACE_FORMATS, face_files
 from ..formats.face_files import face_from_upload as face_from_bytes
@@ -237,7 +238,7 @@ def photo_face(data: bytes, name: str, landmarks: bytes | None, landmarks_name: 
     """A face from uploaded bytes (cached by their content: a rerun does not refit)."""
     from ..jobs.photo import read_photo_inputs
 
-    stem = "".join(c for c in name.split(".")[0] if c.isalnum() or c in "-_") or "photo"
+    stem = clean_stem(name, "photo")
     inputs = read_photo_inputs(data, landmarks, profile, profile_landmarks, name=stem, landmarks_name=landmarks_name,
                                profile_landmarks_name=profile_landmarks_name)
     return studio().photo(inputs.photo, face=None if landmarks is not None else face, name=stem,
