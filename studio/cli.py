@@ -459,7 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     _face(p)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--fap", help="an MPEG-4 .fap file")
-    src.add_argument("--trajectory", help="a feature-point trajectory file (.json, see the README)")
+    src.add_argument("--trajectory", help="a feature-point trajectory file (.json, see docs/formats.md)")
     _out(p, "clip.mp4, clip.gif, clip.glb (animated glTF), or a folder for PNG frames")
     _view(p)
     _size(p, "frame size in pixels (default 512)")

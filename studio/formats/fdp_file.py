@@ -1,7 +1,7 @@
 """The FDP calibration file: a face's 84 MPEG-4 feature points and FAPUs.
 
-JSON, UTF-8, schema ``face-studio-fdp`` version 1 (documented in the README,
-"FDP file format")::
+JSON, UTF-8, schema ``face-studio-fdp`` version 1 (documented in
+docs/formats.md, "FDP file")::
 
     {
       "format": "face-studio-fdp",
