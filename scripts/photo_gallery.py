@@ -37,16 +37,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "gallery")
     args = ap.parse_args()
-    from studio.generators.photo import overlay
+    from studio.jobs.photo import read_photo_inputs
+    from studio.render.overlay import landmark_overlay
     from studio.render.pictures import contact_sheet
     from studio.studio import Studio
 
     studio = Studio()
-    face, result = studio.photo(astronaut(), name="astronaut")
+    inputs = read_photo_inputs(astronaut())
+    face, result = studio.photo(inputs.photo, name="astronaut", **inputs.arguments())
     size = 384
     smile = face.animator.expression("joy", 50)
     surprise = face.animator.expression("surprise", 40)
-    shown = overlay(result, 800)
+    shown = landmark_overlay(result, 800)
     side = min(shown.size)
     photo = shown.crop(((shown.width - side) // 2, 0, (shown.width + side) // 2, side)).resize((size, size))
     pictures = [photo, face.render("front", size), Image.fromarray(face.render_vertices(smile, "front", size)),

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from studio.calibration.untangle import flipped_triangles
+from studio.jobs import random
 from studio.population.database import identity_heads
 from studio.studio import Studio
 
@@ -49,7 +50,7 @@ def main() -> None:
         digests = []
         for run in ("a", "b"):
             out = Path(tmp) / run
-            s.write_random(out, 3, seed=5, sigma=3.0, size=128)
+            random.run(s, random.RandomRequest(out, 3, seed=5, sigma=3.0, size=128))
             digests.append({str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
                             for p in sorted(out.rglob("*")) if p.is_file()})
         same = digests[0] == digests[1]
