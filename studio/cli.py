@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 from . import __version__
@@ -326,6 +327,22 @@ def cmd_fit_muscles(args) -> int:
     return 0
 
 
+def cmd_cache(args) -> int:
+    from .jobs import cache
+
+    if args.clear:
+        folder, removed = cache.clear()
+        print(f"removed {len(removed)} file(s) from {folder}")
+        return 0
+    folder, files = cache.info()
+    print(f"cache folder: {folder}" + ("" if folder.is_dir() else " (not made yet)"))
+    for f in files:
+        state = "ok" if f.valid else "damaged (rebuilt on next use)"
+        print(f"  {f.name:16s} {f.size / 1e6:8.2f} MB  {f.key[:16] or '-':16s}  {state}  {f.path.name}")
+    print(f"{len(files)} artifact(s), {sum(f.size for f in files) / 1e6:.2f} MB")
+    return 0
+
+
 def cmd_info(args) -> int:
     from .jobs.info import info_lines
 
@@ -337,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="face-studio", description="Procedural, animatable 3D human faces.")
     parser.add_argument("--version", action="version", version=f"face-studio {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("--cache", metavar="DIR",
+                        help="folder of the built models cached on disk (default: $FACE_STUDIO_CACHE, else the "
+                             "user cache folder)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def command(name: str, func, help: str):
@@ -485,6 +505,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write", action="store_true", help="also rewrite generic_face/au_presets.toml")
 
     command("info", cmd_info, "data provenance, model size and the generic face's FAPUs")
+
+    p = command("cache", cmd_cache, "the built models cached on disk: list them, or remove them")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--info", action="store_true", help="what is cached: names, sizes, keys (the default)")
+    what.add_argument("--clear", action="store_true", help="remove the cached models (they are rebuilt when needed)")
     return parser
 
 
@@ -501,6 +526,14 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    from .base import cache
+
+    if args.cache is not None:
+        if not args.cache.strip() or "\0" in args.cache:
+            print("face-studio: error: --cache: give a folder", file=sys.stderr)
+            return EXIT_USAGE
+        os.environ[cache.CACHE_ENV] = args.cache  # the command's worker processes use it too
+    cache.set_reporter(lambda line: print(f"face-studio: {line}", file=sys.stderr, flush=True))
     try:
         return run(args)
     except StudioError as exc:

@@ -29,7 +29,7 @@ from .generic.feature_points import FeaturePointSet, load_feature_points
 from .generic.mesh import GenericMesh, load_generic_mesh
 from .population.database import FaceDatabase, default_database
 from .population.measures import MeasureSet, load_measures
-from .population.pca import FDPModel, fit_fdp_model
+from .population.pca import FDPModel, cached_fdp_model
 
 
 class FaceContext:
@@ -68,9 +68,11 @@ class FaceContext:
     def model(self) -> FDPModel:
         if self._model_path is not None:
             return FDPModel.load(self._model_path)
+        from .population.database import database_artifact_key
+
         db = self.database
-        return fit_fdp_model(db.fdps, db.fdp_ids, meta={"database_faces": len(db), "database_seed": db.seed,
-                                                         "database_sigma": db.sigma})
+        return cached_fdp_model(db.fdps, db.fdp_ids, {"database_faces": len(db), "database_seed": db.seed,
+                                                      "database_sigma": db.sigma}, database_artifact_key())
 
     @cached_property
     def calibrator(self) -> Calibrator:

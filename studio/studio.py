@@ -228,10 +228,24 @@ class Studio:
     @cached_property
     def photo_encoder(self):
         """The fast first estimate from 2D landmarks (trained on the database once, ~4 s)."""
+        import importlib
+
+        from .base.cache import Artifact, artifact_key, load_or_build
+        from .generic.mesh import archive_path
         from .photo.encode import EigenEncoder
+        from .population.database import database_artifact_key
 
         db = self.database
-        return EigenEncoder.train(self.landmark_model, db.coefficients, db.fdps)
+
+        def build() -> dict[str, np.ndarray]:
+            e = EigenEncoder.train(self.landmark_model, db.coefficients, db.fdps)
+            return {"mean": e.mean, "basis": e.basis, "to_fdps": e.to_fdps, "to_identity": e.to_identity}
+
+        modules = [importlib.import_module(n, __package__) for n in (".photo.encode", ".photo.fit",
+                                                                    ".photo.synthetic", ".generic.mesh")]
+        key = artifact_key("photo-encoder", 1, [archive_path()], modules, [database_artifact_key()])
+        a = load_or_build(Artifact("photo-encoder", key, build, "the photo encoder (trained on the database)", 30.0))
+        return EigenEncoder(a["mean"], a["basis"], a["to_fdps"], a["to_identity"])
 
     def photo(self, photo, landmarks: np.ndarray | None = None, face: int | None = None,
               backend: str = "mediapipe", name: str | None = None, texture: bool = True,

@@ -3,10 +3,26 @@ and a seeded random generator."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+
 import numpy as np
 import pytest
 
 from studio.studio import Studio
+
+# The built models (studio/base/cache.py) go to a folder of this test session, made
+# once and shared by its subprocesses: the suite neither reads nor fills the user's
+# cache (a developer's FACE_STUDIO_CACHE is used as it is).
+_SESSION_CACHE = None
+if "FACE_STUDIO_CACHE" not in os.environ:
+    _SESSION_CACHE = os.environ["FACE_STUDIO_CACHE"] = tempfile.mkdtemp(prefix="face-studio-test-cache-")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _SESSION_CACHE is not None:
+        shutil.rmtree(_SESSION_CACHE, ignore_errors=True)
 
 
 @pytest.fixture

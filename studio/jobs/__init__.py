@@ -25,5 +25,6 @@ module                    command
 :mod:`.gallery`           ``gallery``: the gallery's sheets and clips
 :mod:`.fit_muscles`       ``fit-muscles``: the muscle presets table
 :mod:`.info`              ``info``: data provenance, model size, FAPUs (writes nothing)
+:mod:`.cache`             ``cache``: the built models cached on disk (``--info``, ``--clear``)
 ========================  ====================================================
 """

@@ -169,9 +169,44 @@ def build_database(count: int = DATABASE_SIZE, seed: int = DATABASE_SEED,
 _cache: dict[tuple, FaceDatabase] = {}
 
 
+def database_artifact_key(count: int = DATABASE_SIZE, seed: int = DATABASE_SEED,
+                          sigma: float = DATABASE_SIGMA) -> str:
+    """The cache key of a database (:mod:`studio.base.cache`): the ICT archive,
+    the feature points and rigid parts, the code that draws it, its arguments."""
+    import sys
+
+    from ..base.cache import artifact_key
+    from ..base.paths import generic_face_dir
+    from ..generic.mesh import archive_path
+
+    modules = [sys.modules[__name__], sys.modules[truncated_normal_batch.__module__],
+               sys.modules[place_rigid_parts.__module__], sys.modules[load_generic_mesh.__module__],
+               sys.modules[load_feature_points.__module__]]
+    return artifact_key("database", 1, [archive_path(), generic_face_dir() / "feature_points.toml",
+                                        generic_face_dir() / "parts.toml"], modules, [count, seed, float(sigma)])
+
+
+def cached_database(count: int = DATABASE_SIZE, seed: int = DATABASE_SEED,
+                    sigma: float = DATABASE_SIGMA) -> FaceDatabase:
+    """:func:`build_database`, read from the cache folder when it was built before
+    (byte for byte the same arrays; see :mod:`studio.base.cache`)."""
+    from ..base.cache import Artifact, load_or_build
+
+    def build() -> dict[str, np.ndarray]:
+        db = build_database(count, seed, sigma)
+        return {"coefficients": db.coefficients, "fdps": db.fdps}
+
+    arrays = load_or_build(Artifact("database", database_artifact_key(count, seed, sigma), build,
+                                    f"the facial database ({count} faces)", 3.0))
+    measure_set = load_measures()
+    return FaceDatabase(seed=seed, sigma=float(sigma), coefficients=arrays["coefficients"], fdps=arrays["fdps"],
+                        measures=measure_set.evaluate(arrays["fdps"]), fdp_ids=load_feature_points().ids,
+                        measure_set=measure_set)
+
+
 def default_database() -> FaceDatabase:
-    """The studio's reference database (built once per process)."""
+    """The studio's reference database (built once, then read from the cache folder)."""
     key = (DATABASE_SIZE, DATABASE_SEED, DATABASE_SIGMA, os.environ.get("FACE_STUDIO_HOME"))
     if key not in _cache:
-        _cache[key] = build_database()
+        _cache[key] = cached_database()
     return _cache[key]

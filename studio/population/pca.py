@@ -222,3 +222,23 @@ def fit_fdp_model(points: np.ndarray, ids: tuple[str, ...], explained: float = P
     t = int(np.searchsorted(np.cumsum(ratio), explained - 1e-12) + 1)
     return FDPModel(ids=tuple(ids), mean=mean, components=vt[:t], sigma=np.sqrt(var[:t]),
                     explained=ratio[:t], meta=dict(meta or {}, faces=len(x)))
+
+
+def cached_fdp_model(points: np.ndarray, ids: tuple[str, ...], meta: dict, inputs_key: str) -> FDPModel:
+    """:func:`fit_fdp_model`, read from the cache folder when it was fitted before
+    (:mod:`studio.base.cache`). ``inputs_key`` names the points (the database's
+    cache key): the same key must mean the same points."""
+    import sys
+
+    from ..base.cache import Artifact, artifact_key, load_or_build
+
+    def build() -> dict[str, np.ndarray]:
+        m = fit_fdp_model(points, ids, meta=meta)
+        return {"mean": m.mean, "components": m.components, "sigma": m.sigma, "explained": m.explained,
+                "meta": np.frombuffer(json.dumps(m.meta).encode(), dtype=np.uint8)}  # in its order: files show it
+
+    key = artifact_key("fdp-model", 1, modules=[sys.modules[__name__]],
+                       parts=[inputs_key, list(ids), json.dumps(meta, sort_keys=True), PCA_EXPLAINED_VARIANCE])
+    a = load_or_build(Artifact("fdp-model", key, build, "the FDP model (PCA)"))
+    return FDPModel(ids=tuple(ids), mean=a["mean"], components=a["components"], sigma=a["sigma"],
+                    explained=a["explained"], meta=json.loads(bytes(a["meta"]).decode()))

@@ -1,0 +1,182 @@
+"""The built-model cache (studio/base/cache.py): the same arrays with and without
+it, damaged files rebuilt with one warning, two builders at once leave one valid
+artifact, an unwritable folder builds in memory."""
+
+from __future__ import annotations
+
+import io
+import json
+import multiprocessing
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studio import cli
+from studio.base import cache
+from studio.population import database as database_module
+from studio.population.database import build_database, cached_database, database_artifact_key
+from studio.population.pca import cached_fdp_model, fit_fdp_model
+
+COUNT = 40  # a small database: the same code as the default one, quick to build
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    """An empty cache folder of this test, and the cache's messages."""
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+    said: list[str] = []
+    monkeypatch.setattr(cache, "_reporter", said.append)
+    monkeypatch.setattr(cache, "_warned", set())
+    return tmp_path / "cache", said
+
+
+def _artifact(folder: Path, name: str) -> Path:
+    (path,) = sorted(folder.glob(f"{name}-*.npz"))
+    return path
+
+
+def test_a_cached_database_is_the_built_one(folder):
+    where, said = folder
+    built = build_database(COUNT)
+    first = cached_database(COUNT)  # built and stored
+    assert len(said) == 1 and said[0].startswith(f"building the facial database ({COUNT} faces) once")
+    again = cached_database(COUNT)  # read
+    assert len(said) == 1
+    for db in (first, again):
+        assert db.coefficients.tobytes() == built.coefficients.tobytes()
+        assert db.fdps.tobytes() == built.fdps.tobytes()
+        assert db.measures.tobytes() == built.measures.tobytes()
+        assert (db.seed, db.sigma, db.fdp_ids) == (built.seed, built.sigma, built.fdp_ids)
+    assert _artifact(where, "database").name == f"database-{database_artifact_key(COUNT)[:24]}.npz"
+    # other arguments are another artifact
+    assert database_artifact_key(COUNT) != database_artifact_key(COUNT + 1)
+    assert database_artifact_key(COUNT) != database_artifact_key(COUNT, seed=1)
+
+
+def test_a_cached_model_is_the_fitted_one(folder):
+    db = build_database(COUNT)
+    meta = {"database_faces": COUNT, "database_seed": db.seed, "database_sigma": db.sigma}
+    fitted = fit_fdp_model(db.fdps, db.fdp_ids, meta=dict(meta))
+    for _ in range(2):  # built, then read
+        m = cached_fdp_model(db.fdps, db.fdp_ids, dict(meta), database_artifact_key(COUNT))
+        for k in ("mean", "components", "sigma", "explained"):
+            assert getattr(m, k).tobytes() == getattr(fitted, k).tobytes()
+        assert list(m.meta.items()) == list(fitted.meta.items()) and m.ids == fitted.ids
+
+
+def _rewrite(path: Path, change) -> None:
+    """Rewrite an artifact's zip with ``change(name, bytes) -> bytes`` applied to its members."""
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for n, data in members.items():
+            z.writestr(n, change(n, data))
+    path.write_bytes(buf.getvalue())
+
+
+def _flip_an_array(name, data):
+    if name == "fdps.npy":
+        return data[:-8] + bytes(8)  # the last value changed, the file still a valid .npy
+    return data
+
+
+def _future_version(name, data):
+    if name == "__meta__.npy":
+        meta = json.loads(bytes(np.load(io.BytesIO(data))).decode())
+        meta["format_version"] = 99
+        out = io.BytesIO()
+        np.save(out, np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+        return out.getvalue()
+    return data
+
+
+@pytest.mark.parametrize("damage, why", [
+    (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), "unreadable"),
+    (lambda p: _rewrite(p, _flip_an_array), "does not match its checksum"),
+    (lambda p: _rewrite(p, _future_version), "version 99"),
+    (lambda p: p.write_bytes(b""), "unreadable"),
+], ids=["truncated", "wrong-hash", "wrong-version", "empty"])
+def test_a_damaged_artifact_is_rebuilt_with_one_warning(folder, damage, why):
+    where, said = folder
+    good = cached_database(COUNT)
+    path = _artifact(where, "database")
+    damage(path)
+    said.clear()
+    again = cached_database(COUNT)
+    warnings = [s for s in said if s.startswith("warning:")]
+    assert len(warnings) == 1 and "is damaged" in warnings[0] and why in warnings[0], said
+    assert again.fdps.tobytes() == good.fdps.tobytes()
+    said.clear()
+    cached_database(COUNT)  # the rebuilt file is good again
+    assert said == [] and [f.valid for f in cache.cached_files(where)] == [True]
+
+
+def _build_in_another_process(folder: str, out) -> None:
+    import os
+
+    os.environ[cache.CACHE_ENV] = folder
+    db = cached_database(COUNT)
+    out.put(db.fdps.tobytes())
+
+
+def test_two_processes_building_at_once_leave_one_valid_artifact(tmp_path):
+    ctx = multiprocessing.get_context("spawn")
+    out = ctx.Queue()
+    procs = [ctx.Process(target=_build_in_another_process, args=(str(tmp_path), out)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    results = [out.get(timeout=300) for _ in procs]
+    for p in procs:
+        p.join(timeout=60)
+        assert p.exitcode == 0
+    assert results[0] == results[1] == build_database(COUNT).fdps.tobytes()
+    files = cache.cached_files(tmp_path)
+    assert [(f.name, f.valid) for f in files] == [("database", True)]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".face-studio-tmp-")]
+
+
+def test_an_unwritable_cache_folder_builds_in_memory_with_one_warning(tmp_path, monkeypatch):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv(cache.CACHE_ENV, str(blocker / "cache"))
+    said: list[str] = []
+    monkeypatch.setattr(cache, "_reporter", said.append)
+    monkeypatch.setattr(cache, "_warned", set())
+    first = cached_database(COUNT)
+    second = cached_database(COUNT + 1)
+    warnings = [s for s in said if s.startswith("warning:")]
+    assert len(warnings) == 1 and "cannot be written" in warnings[0] and "built in memory" in warnings[0]
+    assert first.fdps.tobytes() == build_database(COUNT).fdps.tobytes() and len(second) == COUNT + 1
+
+
+def test_cache_info_and_clear_touch_only_the_studios_files(folder, capsys):
+    where, _ = folder
+    cached_database(COUNT)
+    (where / "notes.txt").write_text("mine")
+    assert cli.main(["cache", "--info"]) == 0
+    out = capsys.readouterr().out
+    assert f"cache folder: {where}" in out and "database" in out and " ok " in out and "1 artifact(s)" in out
+    assert cli.main(["cache", "--clear"]) == 0
+    assert "removed 2 file(s)" in capsys.readouterr().out  # the artifact and its lock
+    assert sorted(p.name for p in where.iterdir()) == ["notes.txt"]
+    assert cli.main(["--cache", str(where / "other"), "cache"]) == 0
+    assert "(not made yet)" in capsys.readouterr().out
+
+
+@pytest.mark.render
+def test_a_command_writes_the_same_bytes_with_an_empty_and_a_warm_cache(tmp_path, monkeypatch, capsys):
+    """A fresh studio (nothing in memory), once building the models, once reading them."""
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+    runs = []
+    for k in range(2):
+        monkeypatch.setattr(database_module, "_cache", {})
+        out = tmp_path / f"r{k}"
+        assert cli.main(["random", "--count", "2", "--seed", "9", "--size", "64", "--formats", "fdp,ply,png",
+                         "--out", str(out)]) == 0
+        runs.append({p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()})
+    err = capsys.readouterr().err
+    assert err.count("building the facial database") == 1  # built by the first run only
+    assert runs[0] == runs[1]
