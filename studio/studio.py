@@ -15,6 +15,7 @@ import numpy as np
 
 from .base.checks import check_count, check_seed, check_sigma, clean_stem
 from .base.errors import StudioError
+from .base.threads import one_blas_thread
 from .calibration.calibrate import Calibrator
 from .calibration.rigid import RigidPart
 from .face import Face, FaceContext
@@ -285,8 +286,10 @@ class Studio:
 
         if profile is None and profile_landmarks is not None:
             raise StudioError("profile landmarks given without a profile photo")
-        result = fit_photo(self.landmark_model, self.feature_points, photo, landmarks, landmarks_source, face,
-                           backend, self.photo_encoder, profile, profile_landmarks, profile_landmarks_source)
+        model, encoder = self.landmark_model, self.photo_encoder
+        with one_blas_thread():  # small solves: a second BLAS thread only costs (studio/base/threads.py)
+            result = fit_photo(model, self.feature_points, photo, landmarks, landmarks_source, face,
+                               backend, encoder, profile, profile_landmarks, profile_landmarks_source)
         made = photo_face(result, self.mesh, texture)
         return self.face_from_fdps(result.points, made.provenance, name=clean_stem(name or photo.name, "photo"),
                                    appearance=made.appearance, texture=made.texture), result

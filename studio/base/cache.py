@@ -124,6 +124,16 @@ def artifact_key(name: str, version: int, files: Iterable[str | Path] = (), modu
     return h.hexdigest()
 
 
+def array_digest(*arrays: np.ndarray) -> str:
+    """SHA-256 of arrays' dtypes, shapes and bytes (an artifact's inputs given as arrays)."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def artifact_path(name: str, key: str, folder: Path | None = None) -> Path:
     return (folder or cache_dir()) / f"{name}-{key[:24]}{SUFFIX}"
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..base.checks import MAX_CLIP_SIZE, check_size
 from ..base.errors import StudioError
+from ..base.threads import one_blas_thread
 from ..base.output import OutputFile, OutputFolder
 from ..formats.face_files import read_face
 from ..formats.fap_file import read_fap
@@ -96,8 +97,6 @@ def write_clip_frames(out, face, states, fps: float, view: str, size: int, progr
     frames before (:meth:`FrameSequence.frames <studio.render.sequence.FrameSequence.frames>`);
     ``antialias`` takes the slower multisampled still renderer instead.
     """
-    from threadpoolctl import threadpool_limits
-
     animator = face.animator
     bar = progress(count if count is not None else len(states)) if progress else None
     poses = (animator.rig.deform(state) for state in states)
@@ -105,7 +104,7 @@ def write_clip_frames(out, face, states, fps: float, view: str, size: int, progr
     # threads spin on the cores the rasteriser and the encoder need (a third
     # of the CPU time of a clip on 2 cores; see benchmarks/bench_speech.py)
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with one_blas_thread():
             return _render_clip(out, face, poses, fps, view, size, audio_path, bar, antialias)
     finally:
         if bar is not None:

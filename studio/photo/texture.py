@@ -74,7 +74,22 @@ class UVRaster:
 
 @lru_cache(maxsize=2)
 def _raster_cached(mesh_id: int, size: int, mesh: GenericMesh) -> UVRaster:
-    return rasterize_uv(mesh, size)
+    """The raster of a mesh's UV layout, from the disk cache when it was made before
+    (about 1.5 s to make; :mod:`studio.base.cache`), keyed by the layout's arrays."""
+    import sys
+
+    from ..base.cache import Artifact, array_digest, artifact_key, load_or_build
+
+    def build() -> dict[str, np.ndarray]:
+        r = rasterize_uv(mesh, size)
+        return {"rows": r.rows, "cols": r.cols, "corners": r.corners, "bary": r.bary, "ring": r.ring,
+                "ring_source": r.ring_source}
+
+    layout = array_digest(mesh.triangles, mesh.triangle_uvs, mesh.uvs, mesh.triangle_material,
+                          np.array([mesh.material_index(SKIN)]))
+    key = artifact_key("uv-raster", 1, modules=[sys.modules[__name__]], parts=[size, layout])
+    a = load_or_build(Artifact("uv-raster", key, build, f"the skin's UV raster ({size}²)"))
+    return UVRaster(size, a["rows"], a["cols"], a["corners"], a["bary"], a["ring"], a["ring_source"])
 
 
 def uv_raster(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> UVRaster:
