@@ -41,6 +41,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .atomic import TEMP_PREFIX, write_bytes_atomic
+from .threads import one_blas_thread
 
 log = logging.getLogger(__name__)
 
@@ -247,7 +248,11 @@ def _build(artifact: Artifact, path: Path | None) -> dict[str, np.ndarray]:
     where = f"; cached in {path.parent}" if path is not None else ""
     _say(f"building {artifact.what} once{about}{where}")
     start = time.perf_counter()
-    arrays = {k: np.asarray(v) for k, v in artifact.build().items()}
+    # on one BLAS thread: an SVD's last bits depend on the thread count, and an
+    # artifact must be the same whichever process built it (a crowd worker runs
+    # on one thread, a command on the machine's default)
+    with one_blas_thread():
+        arrays = {k: np.asarray(v) for k, v in artifact.build().items()}
     log.info("built %s in %.1f s", artifact.name, time.perf_counter() - start)
     if path is not None:
         try:
