@@ -70,6 +70,7 @@ nav:
       - Speech: usage/speech.md
       - The studio app: usage/app.md
       - Where the studio writes, limits: usage/output.md
+      - The cache of built models: usage/cache.md
   - Methods:
       - methods/index.md
       - Face model and PCA: methods/face-model.md

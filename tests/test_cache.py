@@ -167,16 +167,25 @@ def test_cache_info_and_clear_touch_only_the_studios_files(folder, capsys):
 
 
 @pytest.mark.render
-def test_a_command_writes_the_same_bytes_with_an_empty_and_a_warm_cache(tmp_path, monkeypatch, capsys):
-    """A fresh studio (nothing in memory), once building the models, once reading them."""
-    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+def test_a_command_writes_the_same_bytes_with_and_without_the_cache(tmp_path, monkeypatch, capsys):
+    """A fresh studio (nothing in memory) with an empty cache (it builds the models),
+    a warm one (it reads them), one rebuilt after ``cache --clear``, and none at
+    all (an unwritable folder: built in memory)."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    folders = [tmp_path / "cache"] * 3 + [blocker / "cache"]
     runs = []
-    for k in range(2):
+    for k, folder in enumerate(folders):
+        monkeypatch.setenv(cache.CACHE_ENV, str(folder))
         monkeypatch.setattr(database_module, "_cache", {})
+        if k == 2:
+            assert cli.main(["cache", "--clear"]) == 0
         out = tmp_path / f"r{k}"
-        assert cli.main(["random", "--count", "2", "--seed", "9", "--size", "64", "--formats", "fdp,ply,png",
+        assert cli.main(["random", "--count", "2", "--seed", "9", "--size", "64", "--formats", "fdp,glb,png",
                          "--out", str(out)]) == 0
-        runs.append({p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()})
+        runs.append({p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*"))
+                     if p.is_file() and p.name != ".face-studio-output.json"})
     err = capsys.readouterr().err
-    assert err.count("building the facial database") == 1  # built by the first run only
-    assert runs[0] == runs[1]
+    assert err.count("building the facial database") == 3  # empty, after --clear, and in memory
+    assert err.count("cannot be written") == 1
+    assert runs[0] == runs[1] == runs[2] == runs[3]

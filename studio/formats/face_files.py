@@ -87,8 +87,11 @@ def write_face_files(face: Face, folder: str | Path, formats=FACE_FORMATS, size:
         The file names written.
     """
     folder = Path(folder)
+    formats = check_formats(formats, FACE_FORMATS)
+    if "png" in formats:  # the GL context is made while the other files are
+        face.context.renderer.warm_up(size)
     names = []
-    for kind in check_formats(formats, FACE_FORMATS):  # one kind at a time: a face's files are not all in memory
+    for kind in formats:  # one kind at a time: a face's files are not all in memory
         for file_name, data in face_files(face, (kind,), size).items():
             write_bytes_atomic(folder / file_name, data)
             names.append(file_name)

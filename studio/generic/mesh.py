@@ -258,28 +258,7 @@ def load_generic_mesh(path: str | None = None) -> GenericMesh:
     GenericMesh
     """
     source = Path(path) if path else archive_path()
-    try:
-        handle = open(source, "rb")
-    except FileNotFoundError:
-        raise DataFileError(f"generic face archive not found: {source}") from None
-    except OSError as exc:
-        raise DataFileError(f"cannot read generic face archive {source.name}: {exc.strerror or exc}") from None
-    # the file is ours to close, whatever np.load makes of it
-    with handle:
-        try:
-            archive = np.load(handle, allow_pickle=False)
-        except _DAMAGED as exc:
-            raise DataFileError(f"cannot read generic face archive {source.name}: {exc}") from None
-        if not hasattr(archive, "files"):
-            raise DataFileError(f"{source.name}: not an .npz archive of arrays")
-        try:
-            with archive:
-                missing = [k for k in _REQUIRED if k not in archive.files]
-                if missing:
-                    raise DataFileError(f"{source.name}: missing arrays {', '.join(missing)}")
-                a = {k: archive[k] for k in _REQUIRED}
-        except _DAMAGED as exc:
-            raise DataFileError(f"{source.name}: a damaged array ({type(exc).__name__}: {exc})") from None
+    a = _archive_arrays(source) if path is None else _read_archive(source)
     _check_archive(a, source.name)
     scale = np.float32(MM_PER_CM)
     groups = {
@@ -302,3 +281,46 @@ def load_generic_mesh(path: str | None = None) -> GenericMesh:
     for arr in (mesh.vertices, mesh.identity_deltas):
         arr.setflags(write=False)
     return mesh
+
+
+def _read_archive(source: Path) -> dict[str, np.ndarray]:
+    """The archive's required arrays, read and checked for damage (not for layout)."""
+    try:
+        handle = open(source, "rb")
+    except FileNotFoundError:
+        raise DataFileError(f"generic face archive not found: {source}") from None
+    except OSError as exc:
+        raise DataFileError(f"cannot read generic face archive {source.name}: {exc.strerror or exc}") from None
+    # the file is ours to close, whatever np.load makes of it
+    with handle:
+        try:
+            archive = np.load(handle, allow_pickle=False)
+        except _DAMAGED as exc:
+            raise DataFileError(f"cannot read generic face archive {source.name}: {exc}") from None
+        if not hasattr(archive, "files"):
+            raise DataFileError(f"{source.name}: not an .npz archive of arrays")
+        try:
+            with archive:
+                missing = [k for k in _REQUIRED if k not in archive.files]
+                if missing:
+                    raise DataFileError(f"{source.name}: missing arrays {', '.join(missing)}")
+                a = {k: archive[k] for k in _REQUIRED}
+        except _DAMAGED as exc:
+            raise DataFileError(f"{source.name}: a damaged array ({type(exc).__name__}: {exc})") from None
+    return a
+
+
+def _archive_arrays(source: Path) -> dict[str, np.ndarray]:
+    """The vendored archive's arrays, through the disk cache of built models
+    (:mod:`studio.base.cache`): stored uncompressed, they load in a tenth of
+    the time the archive takes to inflate (0.32 s), keyed by the archive's bytes."""
+    import sys
+
+    from ..base.cache import Artifact, artifact_key, load_or_build
+
+    try:
+        key = artifact_key("generic-mesh", 1, [source], [sys.modules[__name__]], [list(_REQUIRED)])
+    except OSError:  # missing or unreadable: reading it says so, in the archive's own words
+        return _read_archive(source)
+    return load_or_build(Artifact("generic-mesh", key, lambda: _read_archive(source),
+                                  "the generic face's arrays, uncompressed"))

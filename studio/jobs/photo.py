@@ -114,6 +114,10 @@ def run(studio: Studio, request: PhotoRequest) -> PhotoRun:
     formats = check_formats(r.formats, FACE_FORMATS)
     size = check_size(r.size)
     target = OutputFolder(r.out, "photo", r.force)
+    if r.landmarks is None or r.profile is not None and r.profile_landmarks is None:
+        from ..photo.detect import warm_up
+
+        warm_up(r.detector)  # the detector's process starts while the photo and the models load
     inputs = read_photo_inputs(r.image, r.landmarks, r.profile, r.profile_landmarks)
     made, result = studio.photo(inputs.photo, face=r.face, backend=r.detector, **inputs.arguments())
     with target.writing() as stage:

@@ -318,10 +318,35 @@ class _Worker:
         self._conn = None
         self._log_path: str | None = None
         self._owner = os.getpid()
+        self._warming = False  #: a warm-up was sent and its answer not read yet
+
+    def warm(self, name: str, factory: Callable[[], Backend]) -> None:
+        """Start the worker and have it make the backend now, without waiting:
+        the next :meth:`detect` finds it ready (its answer is read there)."""
+        with self._lock:
+            self._adopt()
+            if self._warming:
+                return
+            if self._process is None or self._process.poll() is not None:
+                self._start()
+            try:
+                self._conn.send((name, factory, None))
+                self._warming = True
+            except OSError:
+                self._stop(kill=True)
 
     def detect(self, name: str, factory: Callable[[], Backend], image: np.ndarray) -> list[np.ndarray]:
         with self._lock:
             self._adopt()
+            if self._warming:  # the warm-up's answer first: its error (a backend missing) is this photo's
+                self._warming = False
+                try:
+                    kind, payload, caught = self._reply(name)
+                except BaseException:
+                    self._stop(kill=True)
+                    raise
+                if kind == "raise":
+                    raise payload
             if self._process is None or self._process.poll() is not None:
                 self._start()
             try:
@@ -392,6 +417,7 @@ class _Worker:
     def _stop(self, kill: bool = False) -> None:
         process, conn, path = self._process, self._conn, self._log_path
         self._process = self._conn = self._log_path = None
+        self._warming = False
         if conn is not None:
             try:
                 if not kill and process is not None and process.poll() is None:
@@ -418,6 +444,7 @@ class _Worker:
         if self._owner != os.getpid():
             self._process = self._conn = self._log_path = None
             self._owner = os.getpid()
+            self._warming = False
 
     def close(self) -> None:
         """Stop the worker (it starts again on the next photo)."""
@@ -455,7 +482,7 @@ def _serve(fd: int) -> None:
             return
         if job is None:
             return
-        name, factory, image = job
+        name, factory, image = job  # image None: make the backend only (a warm-up)
         sys.stdout.flush()
         sys.stderr.flush()
         os.ftruncate(2, 0)  # this photo's log only (stdout and stderr share the file)
@@ -464,7 +491,8 @@ def _serve(fd: int) -> None:
             try:
                 if name not in made or made[name][0] is not factory:
                     made[name] = (factory, factory())
-                reply = ("ok", [np.asarray(p, dtype=np.float64) for p in made[name][1](image)])
+                reply = ("ok", [] if image is None else
+                         [np.asarray(p, dtype=np.float64) for p in made[name][1](image)])
             except Exception as exc:  # noqa: BLE001 - handed to the caller, raised there
                 reply = ("raise", exc)
         notes = [(str(w.message), w.category, w.filename, w.lineno) for w in caught]
@@ -476,6 +504,16 @@ def _serve(fd: int) -> None:
 
 _WORKER = _Worker()
 atexit.register(_WORKER.close)
+
+
+def warm_up(backend: str = "mediapipe") -> None:
+    """Start the detector's worker process and its backend now, without waiting
+    (about a second: it overlaps with the caller's loading; :func:`detect_faces`
+    with ``isolated`` then finds it ready). Unknown or unpicklable backends are
+    left to :func:`detect_faces`, which reports them."""
+    factory = _BACKENDS.get(backend)
+    if factory is not None and _picklable(factory):
+        _WORKER.warm(backend, factory)
 
 
 def close_worker() -> None:

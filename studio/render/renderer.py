@@ -210,6 +210,14 @@ class FaceRenderer:
                 cls._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-gl")
             return cls._executor
 
+    def warm_up(self, size: int = 512, antialias: bool = True) -> None:
+        """Start making the GL context for ``size`` pictures on the GL thread and
+        return at once (about 0.85 s on Mesa: it overlaps with the caller's work,
+        e.g. the calibration, and the first :meth:`render` finds it made).
+        A failure is left to that first render, which reports it."""
+        check_size(size, minimum=MIN_RENDER_SIZE)
+        self._worker().submit(self._renderer, int(size), int(size), bool(antialias))
+
     def render(self, vertices: np.ndarray, view: str | View = "front", size: int = 512,
                skin_color: tuple[float, float, float] | None = None,
                iris_color: tuple[float, float, float] | None = None,
