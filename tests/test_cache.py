@@ -134,7 +134,7 @@ def test_two_processes_building_at_once_leave_one_valid_artifact(tmp_path):
         assert p.exitcode == 0
     assert results[0] == results[1] == build_database(COUNT).fdps.tobytes()
     files = cache.cached_files(tmp_path)
-    assert [(f.name, f.valid) for f in files] == [("database", True)]
+    assert sorted((f.name, f.valid) for f in files) == [("database", True), ("generic-mesh", True)]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".face-studio-tmp-")]
 
 

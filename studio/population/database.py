@@ -23,6 +23,7 @@ from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from .measures import MeasureSet, load_measures
 from ..base.checks import check_count, check_seed, check_sigma
+from ..base.threads import one_blas_thread
 from .sampling import truncated_normal_batch
 
 log = logging.getLogger(__name__)
@@ -158,7 +159,8 @@ def build_database(count: int = DATABASE_SIZE, seed: int = DATABASE_SEED,
     seed, sigma = check_seed(seed), check_sigma(sigma)
     mesh = load_generic_mesh()
     coefficients = truncated_normal_batch(seed, 0, count, mesh.n_modes, sigma)
-    points = identity_fdps(coefficients)
+    with one_blas_thread():  # the products' last bits depend on the BLAS thread count: one, everywhere
+        points = identity_fdps(coefficients)
     measure_set = load_measures()
     log.info("facial database: %d faces, seed %d, sigma %g", count, seed, sigma)
     return FaceDatabase(seed=seed, sigma=sigma, coefficients=coefficients, fdps=points,

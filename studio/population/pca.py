@@ -20,6 +20,7 @@ import numpy as np
 from ..calibration.rigid import kabsch
 from ..base.errors import DataFileError, StudioError
 from ..base.checks import check_sigma
+from ..base.threads import one_blas_thread
 from .sampling import truncated_normal
 
 #: Fraction of the FDP variance the PCA model keeps (components chosen by it).
@@ -214,7 +215,8 @@ def fit_fdp_model(points: np.ndarray, ids: tuple[str, ...], explained: float = P
     mean = x.mean(axis=0)
     flat = (x - mean).reshape(len(x), -1)
     try:
-        _, s, vt = np.linalg.svd(flat, full_matrices=False)
+        with one_blas_thread():  # the SVD's last bits depend on the BLAS thread count: one, everywhere
+            _, s, vt = np.linalg.svd(flat, full_matrices=False)
     except np.linalg.LinAlgError as exc:
         raise StudioError(f"PCA failed: {exc}") from None
     var = s ** 2 / (len(x) - 1)
