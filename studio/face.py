@@ -20,7 +20,6 @@ import numpy as np
 from PIL import Image
 
 from .base.errors import StudioError
-from .base.threads import one_blas_thread
 from .calibration.calibrate import CalibrationResult, Calibrator, check_fdp_array
 from .calibration.rigid import RigidPart, load_rigid_parts
 from .generators.provenance import Provenance
@@ -156,8 +155,7 @@ class Face:
     def calibration(self) -> CalibrationResult:
         """The calibrated generic face (computed once)."""
         ref = None if self.fold_reference is None else self.fold_reference.vertices
-        with one_blas_thread():  # small solves: a second BLAS thread only costs (studio/base/threads.py)
-            result = self.context.calibrator.calibrate(self.fdps, fold_reference=ref)
+        result = self.context.calibrator.calibrate(self.fdps, fold_reference=ref)
         result.vertices.setflags(write=False)  # shared by every caller
         return result
 

@@ -4,9 +4,12 @@ artifact, an unwritable folder builds in memory."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
-import multiprocessing
+import os
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -20,6 +23,7 @@ from studio.population.database import build_database, cached_database, database
 from studio.population.pca import cached_fdp_model, fit_fdp_model
 
 COUNT = 40  # a small database: the same code as the default one, quick to build
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -41,9 +45,11 @@ def test_a_cached_database_is_the_built_one(folder):
     where, said = folder
     built = build_database(COUNT)
     first = cached_database(COUNT)  # built and stored
-    assert len(said) == 1 and said[0].startswith(f"building the facial database ({COUNT} faces) once")
+    built_db = [s for s in said if "facial database" in s]
+    assert len(built_db) == 1 and built_db[0].startswith(f"building the facial database ({COUNT} faces) once")
+    said.clear()
     again = cached_database(COUNT)  # read
-    assert len(said) == 1
+    assert said == []
     for db in (first, again):
         assert db.coefficients.tobytes() == built.coefficients.tobytes()
         assert db.fdps.tobytes() == built.fdps.tobytes()
@@ -114,25 +120,21 @@ def test_a_damaged_artifact_is_rebuilt_with_one_warning(folder, damage, why):
     assert said == [] and [f.valid for f in cache.cached_files(where)] == [True]
 
 
-def _build_in_another_process(folder: str, out) -> None:
-    import os
-
-    os.environ[cache.CACHE_ENV] = folder
-    db = cached_database(COUNT)
-    out.put(db.fdps.tobytes())
+BUILD_IN_A_PROCESS = ("import hashlib, sys; from studio.population.database import cached_database; "
+                      "print(hashlib.sha256(cached_database(int(sys.argv[1])).fdps.tobytes()).hexdigest())")
 
 
 def test_two_processes_building_at_once_leave_one_valid_artifact(tmp_path):
-    ctx = multiprocessing.get_context("spawn")
-    out = ctx.Queue()
-    procs = [ctx.Process(target=_build_in_another_process, args=(str(tmp_path), out)) for _ in range(2)]
-    for p in procs:
-        p.start()
-    results = [out.get(timeout=300) for _ in procs]
-    for p in procs:
-        p.join(timeout=60)
-        assert p.exitcode == 0
-    assert results[0] == results[1] == build_database(COUNT).fdps.tobytes()
+    """Two fresh interpreters want the same database at once: one builds it, the
+    other waits on the lock and reads it; one valid file is left, no temporaries."""
+    env = dict(os.environ, **{cache.CACHE_ENV: str(tmp_path)})
+    procs = [subprocess.Popen([sys.executable, "-c", BUILD_IN_A_PROCESS, str(COUNT)], env=env, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-2000:] for _, err in outs]
+    digests = [out.strip().splitlines()[-1] for out, _ in outs]
+    assert digests[0] == digests[1] == hashlib.sha256(build_database(COUNT).fdps.tobytes()).hexdigest()
+    assert sum("building the facial database" in err for _, err in outs) <= 1  # built once (no reporter: logged)
     files = cache.cached_files(tmp_path)
     assert sorted((f.name, f.valid) for f in files) == [("database", True), ("generic-mesh", True)]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".face-studio-tmp-")]

@@ -22,6 +22,7 @@ from functools import cached_property, partial
 import numpy as np
 
 from ..base.constants import N_FDP
+from ..base.threads import one_blas_thread
 from ..base.errors import StudioError
 from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
@@ -239,6 +240,13 @@ class Calibrator:
         -------
         CalibrationResult
         """
+        # its solves are small: a second BLAS thread only costs, and results must not
+        # depend on the thread count (studio/base/threads.py)
+        with one_blas_thread():
+            return self._calibrate(target, stages, reliable_only, pose, fold_reference)
+
+    def _calibrate(self, target, stages: str, reliable_only: bool, pose: str,
+                   fold_reference: np.ndarray | None) -> CalibrationResult:
         target = check_fdp_array(target, "target")
         if stages not in STAGES:
             raise StudioError(f"stages must be one of {', '.join(STAGES)}")

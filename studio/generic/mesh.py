@@ -323,4 +323,4 @@ def _archive_arrays(source: Path) -> dict[str, np.ndarray]:
     except OSError:  # missing or unreadable: reading it says so, in the archive's own words
         return _read_archive(source)
     return load_or_build(Artifact("generic-mesh", key, lambda: _read_archive(source),
-                                  "the generic face's arrays, uncompressed"))
+                                  "an uncompressed copy of the generic face"))
