@@ -75,28 +75,16 @@ def photo_of_a_megapixel(folder: Path) -> Path:
 
 
 def app_first_page(env: dict, log: Path) -> float:
-    """Seconds from starting the app server to its first page's pictures downloaded."""
+    """Seconds from starting the app server to its first page's pictures downloaded
+    (the server through the tests' :func:`browser_session.serve`)."""
     from bench_app_load import Session
-    from browser_session import free_port
+    from browser_session import free_port, serve
 
     from studio.app.launch import app_command
 
     port = free_port()
     start = time.perf_counter()
-    proc = subprocess.Popen(app_command(port), env=env, cwd=ROOT, stdout=log.open("w"), stderr=subprocess.STDOUT)
-    try:
-        url = f"http://127.0.0.1:{port}"
-        import urllib.request
-
-        while True:
-            try:
-                urllib.request.urlopen(url + "/_stcore/health", timeout=1).read()
-                break
-            except OSError:
-                if proc.poll() is not None or time.perf_counter() - start > 120:
-                    raise SystemExit(f"the app did not start: see {log}")
-                time.sleep(0.05)
-
+    with serve(app_command(port), port, log, env, str(ROOT)) as (url, _):
         async def first() -> float:
             s = Session(url)
             run = await s.open()
@@ -106,12 +94,6 @@ def app_first_page(env: dict, log: Path) -> float:
             return max([run.finished or 0.0] + run.loaded)
 
         return asyncio.run(first()) - start
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 def main() -> None:
@@ -145,7 +127,7 @@ def main() -> None:
         first = app_first_page(env, work / "app.log")
         warm = [app_first_page(env, work / "app.log") for _ in range(args.runs)]
         rows.append(("app: first page", first, statistics.median(warm), min(warm), max(warm), APP_TARGET_S))
-    print(f"\n| command | first run (empty cache) | warm median | warm min–max | target | warm / target |")
+    print("\n| command | first run (empty cache) | warm median | warm min–max | target | warm / target |")
     print("|---|---|---|---|---|---|")
     for name, first, med, lo, hi, target in rows:
         print(f"| `{name}` | {first:.2f} s | **{med:.2f} s** | {lo:.2f}–{hi:.2f} s | ≤ {target:g} s | "
