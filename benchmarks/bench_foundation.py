@@ -71,7 +71,8 @@ def main() -> None:
     rows.append(("render time per 512x512 frame (median)", f"{statistics.median(frames) * 1e3:.0f} ms", "-", "-"))
 
     # export of one face in each format
-    from studio.formats.mesh_export import write_glb, write_obj, write_ply
+    from studio.formats.glb import write_glb
+    from studio.formats.mesh_export import write_obj, write_ply
 
     with tempfile.TemporaryDirectory() as tmp:
         for name, fn in (("OBJ+MTL", lambda: write_obj(Path(tmp) / "f.obj", verts)),

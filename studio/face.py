@@ -20,7 +20,7 @@ import numpy as np
 from PIL import Image
 
 from .base.errors import StudioError
-from .calibration.calibrate import CalibrationResult, Calibrator, check_fdp_array
+from .calibration.calibrate import CalibrationResult, Calibrator, cached_calibrator, check_fdp_array
 from .calibration.rigid import RigidPart, load_rigid_parts
 from .generators.provenance import Provenance
 from .generic.appearance import Appearance
@@ -76,7 +76,7 @@ class FaceContext:
 
     @cached_property
     def calibrator(self) -> Calibrator:
-        return Calibrator(self.mesh, self.feature_points)
+        return cached_calibrator()
 
     @cached_property
     def renderer(self):

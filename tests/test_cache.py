@@ -72,6 +72,22 @@ def test_a_cached_model_is_the_fitted_one(folder):
         assert list(m.meta.items()) == list(fitted.meta.items()) and m.ids == fitted.ids
 
 
+def test_a_cached_calibrator_calibrates_as_a_computed_one(folder, calibrator, random_sets):
+    """The calibrator's precomputed solves read from the cache give the same vertices,
+    bit for bit, as those computed in memory (every pass: reliable points, rigid pose)."""
+    from studio.calibration.calibrate import Calibrator, cached_calibrator
+
+    where, said = folder
+    computed = Calibrator(calibrator.mesh, calibrator.fdps)
+    built, read = cached_calibrator(), cached_calibrator()
+    assert sum("calibration's precomputed solves" in s for s in said) == 1 and _artifact(where, "calibrator")
+    for target in random_sets[:3]:
+        for options in ({}, {"reliable_only": True}, {"pose": "rigid"}):
+            want = computed.calibrate(target, **options).vertices
+            for c in (built, read):
+                assert c.calibrate(target, **options).vertices.tobytes() == want.tobytes()
+
+
 def _rewrite(path: Path, change) -> None:
     """Rewrite an artifact's zip with ``change(name, bytes) -> bytes`` applied to its members."""
     with zipfile.ZipFile(path) as z:

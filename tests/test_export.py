@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+
 import numpy as np
 import pytest
 import trimesh
 
-from studio.formats.mesh_export import GLB_SCALE, write_glb, write_obj, write_ply
+from studio.formats.glb import GLB_SCALE, write_glb
+from studio.formats.mesh_export import write_obj, write_ply
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +38,68 @@ def test_glb_is_in_metres_with_every_material(tmp_path, face_vertices, mesh):
     assert set(scene.geometry) == set(mesh.materials)
     extent = np.ptp(scene.to_geometry().vertices, axis=0)
     np.testing.assert_allclose(extent, np.ptp(face_vertices, axis=0) * GLB_SCALE, rtol=1e-3)
+
+
+def _glb_document(data: bytes) -> tuple[dict, bytes]:
+    n = int.from_bytes(data[12:16], "little")
+    doc = json.loads(data[20:20 + n])
+    return doc, data[20 + n + 8:]
+
+
+def _floats(doc, blob, k) -> np.ndarray:
+    acc = doc["accessors"][k]
+    view = doc["bufferViews"][acc["bufferView"]]
+    width = {"VEC2": 2, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    return np.frombuffer(blob, np.float32, acc["count"] * width, view["byteOffset"]).reshape(-1, width)
+
+
+def test_glb_has_smooth_normals_uvs_and_painted_colours(face_vertices, mesh):
+    from studio.formats.glb import glb_bytes
+    from studio.generic.mesh import vertex_normals
+
+    doc, blob = _glb_document(glb_bytes(face_vertices, mesh))
+    assert [n["name"] for n in doc["nodes"]] == [m["name"] for m in doc["meshes"]] == [
+        name for k, name in enumerate(mesh.materials) if (mesh.triangle_material == k).any()]
+    want = vertex_normals(face_vertices, mesh.triangles, mesh.n_vertices)
+    skin = doc["meshes"][[m["name"] for m in doc["meshes"]].index("M_Face")]["primitives"][0]
+    attrs = skin["attributes"]
+    assert set(attrs) == {"POSITION", "NORMAL", "TEXCOORD_0", "COLOR_0"}
+    pos, normals = _floats(doc, blob, attrs["POSITION"]), _floats(doc, blob, attrs["NORMAL"])
+    # each glTF vertex is a generic vertex (split on uv seams): its normal is that vertex's smooth normal
+    sel = mesh.triangle_material == mesh.material_index("M_Face")
+    pairs = np.unique(np.stack([mesh.triangles[sel].ravel(), mesh.triangle_uvs[sel].ravel()], axis=1), axis=0)
+    np.testing.assert_allclose(pos, face_vertices[pairs[:, 0]] * GLB_SCALE, atol=1e-6)
+    np.testing.assert_allclose(normals, want[pairs[:, 0]], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+    # normals point out of the face: the nose tip's is along +z
+    tip = np.argmax(pos[:, 2])
+    assert normals[tip, 2] > 0.9
+    uv = _floats(doc, blob, attrs["TEXCOORD_0"])
+    np.testing.assert_allclose(uv[:, 0], mesh.uvs[pairs[:, 1], 0], atol=1e-7)
+    np.testing.assert_allclose(uv[:, 1], 1.0 - mesh.uvs[pairs[:, 1], 1], atol=1e-7)
+
+
+def test_glb_textured_skin_and_validator(tmp_path, face_vertices, mesh):
+    from studio.formats.glb import glb_bytes
+    from test_blendshapes import HAVE_VALIDATOR, VALIDATOR
+
+    texture = np.random.default_rng(7).integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    textured = glb_bytes(face_vertices, mesh, texture=texture)
+    doc, _ = _glb_document(textured)
+    skin = doc["meshes"][[m["name"] for m in doc["meshes"]].index("M_Face")]
+    assert "COLOR_0" not in skin["primitives"][0]["attributes"] and doc["images"][0]["mimeType"] == "image/png"
+    assert doc["materials"][skin["primitives"][0]["material"]]["pbrMetallicRoughness"]["baseColorTexture"] == {
+        "index": 0, "texCoord": 0}
+    if not HAVE_VALIDATOR:
+        pytest.skip("node / tools/node_modules/gltf-validator missing")
+    files = [tmp_path / "plain.glb", tmp_path / "textured.glb"]
+    files[0].write_bytes(glb_bytes(face_vertices, mesh))
+    files[1].write_bytes(textured)
+    done = subprocess.run(["node", str(VALIDATOR), *map(str, files)], capture_output=True, text=True, timeout=300)
+    reports = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(reports) == 2 and done.returncode == 0, done.stdout + done.stderr
+    for r in reports:
+        assert r["errors"] == 0 and r["warnings"] == 0, r["messages"]
 
 
 def test_ply_keeps_vertex_order(tmp_path, face_vertices, mesh):

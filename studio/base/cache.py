@@ -88,13 +88,21 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("face-studio", appauthor=False))
 
 
+#: digests of files read in this process, by path and stat (the ICT archive is an input of several artifacts)
+_digests: dict[tuple, str] = {}
+
+
 def file_digest(path: str | Path) -> str:
-    """SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """SHA-256 of a file's bytes (once per process while the file is unchanged)."""
+    st = os.stat(path)
+    key = (os.fspath(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    if key not in _digests:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        _digests[key] = h.hexdigest()
+    return _digests[key]
 
 
 def artifact_key(name: str, version: int, files: Iterable[str | Path] = (), modules: Iterable = (),

@@ -165,6 +165,25 @@ class Calibrator:
             self.__dict__[key] = np.ascontiguousarray(op.astype(np.float32))
         return self.__dict__[key]
 
+    def precomputed(self) -> dict[str, np.ndarray]:
+        """What the calibrator precomputes from the generic face (the RBF operators,
+        the identity fit's solve, the clearance's shells), as arrays: the disk
+        cache's artifact (:func:`cached_calibrator`)."""
+        out = {"operator.all": self.operator(False), "operator.reliable": self.operator(True)}
+        out.update({f"fitter.{k}": v for k, v in self.fitter.arrays().items()})
+        out.update({f"clearance.{k}": v for k, v in self.clearance.arrays().items()})
+        return out
+
+    def use_precomputed(self, arrays: dict[str, np.ndarray]) -> None:
+        """Take :meth:`precomputed`'s arrays instead of computing them (same generic face)."""
+        def group(prefix: str) -> dict[str, np.ndarray]:
+            return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+        self.__dict__["_op_all"] = arrays["operator.all"]
+        self.__dict__["_op_reliable"] = arrays["operator.reliable"]
+        self.__dict__["fitter"] = IdentityFitter.from_arrays(group("fitter."))
+        self.__dict__["clearance"] = Clearance.from_arrays(self.mesh, group("clearance."))
+
     def _penetration(self, vertices: np.ndarray) -> float:
         """Deepest skin vertex of a mesh inside a rigid part (mm)."""
         return self.clearance.measure(vertices).max_depth_mm
@@ -277,3 +296,32 @@ class Calibrator:
         return CalibrationResult(vertices=vertices, coefficients=fit.coefficients, rotation=fit.rotation,
                                  translation=fit.translation, target=target, fdp_error_mm=error,
                                  stages=stages, folds_left=folds, penetration=depth)
+
+
+def calibrator_artifact_key() -> str:
+    """The cache key of the default calibrator's precomputations: the ICT
+    archive, the feature points and rigid parts, the code that computes them."""
+    import sys
+
+    from ..base.cache import artifact_key
+    from ..base.paths import generic_face_dir
+    from ..generic.mesh import archive_path
+    from . import clearance, rbf, rigid, statistical
+
+    modules = [sys.modules[__name__], clearance, rbf, rigid, statistical,
+               sys.modules[load_generic_mesh.__module__], sys.modules[load_feature_points.__module__]]
+    return artifact_key("calibrator", 1, [archive_path(), generic_face_dir() / "feature_points.toml",
+                                          generic_face_dir() / "parts.toml"], modules)
+
+
+def cached_calibrator() -> Calibrator:
+    """A :class:`Calibrator` of the generic face whose precomputed solves are read
+    from the cache folder when they were computed before (the same arrays, so the
+    same vertices: see :mod:`studio.base.cache`)."""
+    from ..base.cache import Artifact, load_or_build
+
+    calibrator = Calibrator(load_generic_mesh(), load_feature_points())
+    arrays = load_or_build(Artifact("calibrator", calibrator_artifact_key(), calibrator.precomputed,
+                                    "the calibration's precomputed solves"))
+    calibrator.use_precomputed(arrays)
+    return calibrator

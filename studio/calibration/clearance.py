@@ -49,7 +49,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..generic.mesh import GenericMesh
+from ..generic.mesh import GenericMesh, vertex_normals
 from .rigid import RigidPart, kabsch
 
 log = logging.getLogger(__name__)
@@ -103,29 +103,6 @@ CHECKED_GROUPS = ("face",)
 #: Vertices of a part used to find its rigid motion (it is rigid: a spread-out
 #: sample is as good as all of them, and cheaper).
 MOTION_SAMPLE = 64
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Area-weighted unit vertex normals.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float
-    triangles : (T, 3) int
-    n_vertices : int
-
-    Returns
-    -------
-    (V, 3) float
-        Zero for vertices on no triangle.
-    """
-    a, b, c = vertices[triangles[:, 0]], vertices[triangles[:, 1]], vertices[triangles[:, 2]]
-    n = np.cross(b - a, c - a)
-    out = np.zeros((n_vertices, 3))
-    for k in range(3):
-        out[:, k] = np.bincount(triangles.ravel(), weights=np.repeat(n[:, k], 3), minlength=n_vertices)
-    length = np.linalg.norm(out, axis=1, keepdims=True)
-    return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
 
 
 @dataclass(frozen=True)
@@ -223,6 +200,34 @@ class Clearance:
                                      np.minimum(h0, CLEARANCE_MM)))
         self.shells = tuple(shells)
         self.names = tuple(s.name for s in shells)
+
+    #: the arrays of a :class:`_PartShell` (its tree is rebuilt from ``outer``)
+    _SHELL_ARRAYS = ("sample", "outer", "outer_normals", "skin", "rest_nearest", "rest_height", "floor", "goal")
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """What was precomputed from the generic face, as arrays (for the disk
+        cache; :meth:`from_arrays` restores it)."""
+        out = {"movable": self.movable, "names": np.array(self.names)}
+        for k, shell in enumerate(self.shells):
+            out.update({f"{k}.{f}": getattr(shell, f) for f in self._SHELL_ARRAYS})
+        return out
+
+    @classmethod
+    def from_arrays(cls, mesh: GenericMesh, arrays: dict[str, np.ndarray]) -> "Clearance":
+        """The clearance of :meth:`arrays`, for the same generic face."""
+        self = cls.__new__(cls)
+        g = mesh.vertices
+        self.generic = g
+        self.movable = arrays["movable"]
+        self.movable_tree = cKDTree(g[self.movable])
+        names = [str(n) for n in arrays["names"]]
+        shells = []
+        for k, name in enumerate(names):
+            fields = {f: arrays[f"{k}.{f}"] for f in self._SHELL_ARRAYS}
+            shells.append(_PartShell(name=name, tree=cKDTree(g[fields["outer"]]), **fields))
+        self.shells = tuple(shells)
+        self.names = tuple(names)
+        return self
 
     def _heights(self, vertices: np.ndarray, shell: _PartShell) -> tuple[np.ndarray, np.ndarray]:
         """Heights ``h`` (k,) of one part's skin over the part, and the part's outward normals (k, 3) there.

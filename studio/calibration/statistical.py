@@ -78,6 +78,20 @@ class IdentityFitter:
         except np.linalg.LinAlgError as exc:
             raise CalibrationError(f"identity fit matrix is singular: {exc}") from None
 
+    _ARRAYS = ("f0", "A", "weights", "_solve")
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The precomputed solve as arrays (for the disk cache; :meth:`from_arrays` restores it)."""
+        return {name.lstrip("_"): getattr(self, name) for name in self._ARRAYS}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "IdentityFitter":
+        """The fitter of :meth:`arrays`."""
+        self = cls.__new__(cls)
+        for name in self._ARRAYS:
+            setattr(self, name, arrays[name.lstrip("_")])
+        return self
+
     def weights_for(self, target: np.ndarray) -> np.ndarray:
         """MAP weights for a target in the model frame: (M,)."""
         return self._solve @ (target - self.f0).reshape(-1)

@@ -33,7 +33,8 @@ from ..face import Face, FaceContext
 from ..generic.appearance import Appearance
 from ..generators.provenance import PhotoProvenance, provenance_from_dict
 from .fdp_file import FDPFile, fdp_bytes, parse_fdp_bytes, read_fdp_file
-from .mesh_export import glb_bytes, obj_files, ply_bytes
+from .glb import glb_bytes
+from .mesh_export import obj_files, ply_bytes
 
 #: What a face's files can be, in the order they are made.
 FACE_FORMATS = ("fdp", "obj", "glb", "ply", "png")

@@ -11,8 +11,6 @@ vertices they move), in metres like every glTF.
 
 from __future__ import annotations
 
-import json
-import struct
 from pathlib import Path
 from typing import Iterable
 
@@ -20,14 +18,14 @@ import numpy as np
 
 from ..base.atomic import write_bytes_atomic
 from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
-from .mesh_export import GLB_SCALE, png_bytes
+from .glb import FLOAT, UINT, GLB_SCALE, GLBBuilder, glb_container
+from .mesh_export import png_bytes
 from ..generic.appearance import load_materials, srgb_to_linear
 from ..animation.rig import RigState
 
 JAW_SAMPLES = (0.15, 0.3, 0.45, 0.6)  # rad
 LID_SAMPLES = (-0.5, 0.5, 1.0)  # closure
 EYE_SAMPLES = (-0.4, 0.4)  # rad
-_FLOAT, _UINT = 5126, 5125
 
 
 def _tent(value: float, samples: tuple[float, ...]) -> np.ndarray:
@@ -42,58 +40,6 @@ def _tent(value: float, samples: tuple[float, ...]) -> np.ndarray:
     w = np.zeros(len(knots))
     w[j], w[j + 1] = 1.0 - t, t
     return np.array([w[np.flatnonzero(knots == s)[0]] for s in samples])
-
-
-class _Builder:
-    def __init__(self):
-        self.blob = bytearray()
-        self.views, self.accessors = [], []
-
-    def add(self, array: np.ndarray, kind: str, comp: int, target: int | None = None, minmax=False) -> int:
-        data = np.ascontiguousarray(array)
-        while len(self.blob) % 4:
-            self.blob.append(0)
-        view = {"buffer": 0, "byteOffset": len(self.blob), "byteLength": data.nbytes}
-        if target is not None:
-            view["target"] = target
-        self.blob += data.tobytes()
-        self.views.append(view)
-        acc = {"bufferView": len(self.views) - 1, "componentType": comp, "count": int(len(data)), "type": kind}
-        if minmax:  # glTF wants arrays, one entry per component, even for scalars
-            acc["min"] = np.atleast_1d(data.min(axis=0)).tolist()
-            acc["max"] = np.atleast_1d(data.max(axis=0)).tolist()
-        self.accessors.append(acc)
-        return len(self.accessors) - 1
-
-    def add_bytes(self, data: bytes) -> int:
-        """A buffer view of raw bytes (an image): its index."""
-        while len(self.blob) % 4:
-            self.blob.append(0)
-        self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(data)})
-        self.blob += data
-        return len(self.views) - 1
-
-    def sparse_target(self, delta: np.ndarray) -> int:
-        """A VEC3 accessor of zeros with the non-zero rows stored sparse."""
-        rows = np.flatnonzero(np.abs(delta).max(axis=1) > 1e-7).astype(np.uint32)
-        # bounds of the values as stored: float32, zero outside the sparse rows
-        stored = np.zeros((len(delta), 3), dtype=np.float32)
-        stored[rows] = delta[rows]
-        acc = {"componentType": _FLOAT, "count": int(len(delta)), "type": "VEC3",
-               "min": stored.min(axis=0).tolist(), "max": stored.max(axis=0).tolist()}
-        if len(rows):
-            while len(self.blob) % 4:
-                self.blob.append(0)
-            self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": rows.nbytes})
-            self.blob += rows.tobytes()
-            idx_view = len(self.views) - 1
-            vals = np.ascontiguousarray(delta[rows], dtype=np.float32)
-            self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": vals.nbytes})
-            self.blob += vals.tobytes()
-            acc["sparse"] = {"count": int(len(rows)), "indices": {"bufferView": idx_view, "componentType": _UINT},
-                             "values": {"bufferView": len(self.views) - 1}}
-        self.accessors.append(acc)
-        return len(self.accessors) - 1
 
 
 def target_fields(animator) -> tuple[list[str], np.ndarray]:
@@ -152,7 +98,7 @@ def _quat(state: RigState) -> np.ndarray:
     return rot.as_quat()
 
 
-def _primitives(b: _Builder, rest: np.ndarray, mesh, fields: np.ndarray, appearance=None,
+def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appearance=None,
                 texture: np.ndarray | None = None, origin: np.ndarray | None = None) -> tuple[list, list, dict]:
     """One primitive per ICT material, with the morph targets.
 
@@ -191,7 +137,7 @@ def _primitives(b: _Builder, rest: np.ndarray, mesh, fields: np.ndarray, appeara
         else:
             used, local = np.unique(tris[sel], return_inverse=True)
         pos = (rest[used] * GLB_SCALE - origin).astype(np.float32)
-        attrs = {"POSITION": b.add(pos, "VEC3", _FLOAT, 34962, minmax=True)}
+        attrs = {"POSITION": b.add(pos, "VEC3", FLOAT, 34962, minmax=True)}
         alpha = style.alpha if style else 1.0
         material = {"name": name, "pbrMetallicRoughness": {
             "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
@@ -200,7 +146,7 @@ def _primitives(b: _Builder, rest: np.ndarray, mesh, fields: np.ndarray, appeara
         if textured:
             uv = mesh.uvs[uv_rows].astype(np.float32)
             uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
-            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", _FLOAT, 34962)
+            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", FLOAT, 34962)
             extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
                      "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
                      "textures": [{"sampler": 0, "source": 0}]}
@@ -208,26 +154,14 @@ def _primitives(b: _Builder, rest: np.ndarray, mesh, fields: np.ndarray, appeara
         else:
             # the painted colours (eyes, brows, mouth) as linear COLOR_0 over a white base
             rgba = np.c_[srgb_to_linear(colors[used]), np.full(len(used), alpha)].astype(np.float32)
-            attrs["COLOR_0"] = b.add(rgba, "VEC4", _FLOAT, 34962)
-        idx = b.add(local.astype(np.uint32).reshape(-1), "SCALAR", _UINT, 34963)
+            attrs["COLOR_0"] = b.add(rgba, "VEC4", FLOAT, 34962)
+        idx = b.add(local.astype(np.uint32).reshape(-1), "SCALAR", UINT, 34963)
         targets = [{"POSITION": b.sparse_target((fields[j][used] * GLB_SCALE).astype(np.float32))}
                    for j in range(len(fields))]
         gl_materials.append(material)
         primitives.append({"attributes": attrs, "indices": idx, "material": len(gl_materials) - 1,
                            "targets": targets})
     return primitives, gl_materials, extra
-
-
-def _glb(doc: dict, b: _Builder) -> bytes:
-    """The binary container of a document and its buffer."""
-    while len(b.blob) % 4:
-        b.blob.append(0)
-    doc.update(accessors=b.accessors, bufferViews=b.views, buffers=[{"byteLength": len(b.blob)}])
-    js = json.dumps(doc, separators=(",", ":")).encode()
-    js += b" " * ((4 - len(js) % 4) % 4)
-    total = 12 + 8 + len(js) + 8 + len(b.blob)
-    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(b.blob), 0x004E4942) + bytes(b.blob))
 
 
 def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appearance=None) -> bytes:
@@ -241,12 +175,12 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appeara
     weights = np.array(weights, dtype=np.float32)
     quats = np.array(quats, dtype=np.float32)
     times = (np.arange(len(weights)) / float(fps)).astype(np.float32)
-    b = _Builder()
+    b = GLBBuilder()
     pivot = rig.head_pivot * GLB_SCALE
     primitives, gl_materials, _ = _primitives(b, rig.rest, rig.mesh, fields, appearance, origin=pivot)
-    t_acc = b.add(times, "SCALAR", _FLOAT, minmax=True)
-    w_acc = b.add(weights.reshape(-1), "SCALAR", _FLOAT)
-    q_acc = b.add(quats, "VEC4", _FLOAT)
+    t_acc = b.add(times, "SCALAR", FLOAT, minmax=True)
+    w_acc = b.add(weights.reshape(-1), "SCALAR", FLOAT)
+    q_acc = b.add(quats, "VEC4", FLOAT)
     doc = {
         "asset": {"version": "2.0", "generator": "Face Studio"},
         "scene": 0,
@@ -261,7 +195,7 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appeara
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}},
                          {"sampler": 1, "target": {"node": 0, "path": "rotation"}}]}],
     }
-    return _glb(doc, b)
+    return glb_container(doc, b)
 
 
 def blendshape_glb_bytes(rest: np.ndarray, mesh, names: list[str], fields: np.ndarray, appearance=None,
@@ -278,7 +212,7 @@ def blendshape_glb_bytes(rest: np.ndarray, mesh, names: list[str], fields: np.nd
     fields : (K, V, 3) float
         Their displacements (mm).
     """
-    b = _Builder()
+    b = GLBBuilder()
     primitives, gl_materials, extra = _primitives(b, rest, mesh, fields, appearance, texture)
     doc = {
         "asset": {"version": "2.0", "generator": "Face Studio"},
@@ -290,7 +224,7 @@ def blendshape_glb_bytes(rest: np.ndarray, mesh, names: list[str], fields: np.nd
         "materials": gl_materials,
         **extra,
     }
-    return _glb(doc, b)
+    return glb_container(doc, b)
 
 
 def write_animated_glb(path: str | Path, animator, states: Iterable[RigState], fps: float, appearance=None) -> Path:

@@ -1,11 +1,10 @@
-"""Export of calibrated faces: OBJ + MTL, GLB (glTF 2.0) and PLY.
+"""Export of calibrated faces: OBJ + MTL and PLY (GLB: :mod:`.glb`).
 
-All formats keep the whole head (skin, mouth socket, teeth, gums and tongue,
+Both keep the whole head (skin, mouth socket, teeth, gums and tongue,
 eyeballs, eyelashes and ICT's overlay layers), each ICT material as its own
-group. OBJ and PLY keep the generic face's vertex order (so every studio face
-is in correspondence with every other) and are in millimetres; GLB follows
-the glTF convention of metres. Output is deterministic: the same face gives
-the same bytes.
+group, and the generic face's vertex order (so every studio face is in
+correspondence with every other), in millimetres. Output is deterministic:
+the same face gives the same bytes.
 """
 
 from __future__ import annotations
@@ -16,12 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from ..generic.mesh import GenericMesh, load_generic_mesh
-from ..generic.appearance import Appearance, load_materials, srgb_to_linear
+from ..generic.appearance import Appearance, load_materials
 from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors
 from ..base.atomic import write_bytes_atomic
 
-#: glTF's unit is the metre.
-GLB_SCALE = 1e-3
 
 
 
@@ -86,12 +83,25 @@ def mtl_text(appearance: Appearance | None = None, skin_texture: str | None = No
     return "\n".join(lines)
 
 
+#: the last textures encoded, by their bytes' digest: a face's OBJ and GLB carry the same skin image
+_PNG_MEMO: dict[str, bytes] = {}
+
+
 def png_bytes(texture: np.ndarray) -> bytes:
+    """PNG of an (H, W, 3) uint8 image (a skin texture: encoded once for all of a face's files)."""
+    import hashlib
+
     from PIL import Image
 
-    buf = io.BytesIO()
-    Image.fromarray(np.asarray(texture, dtype=np.uint8)).save(buf, format="PNG")
-    return buf.getvalue()
+    image = np.ascontiguousarray(texture, dtype=np.uint8)
+    key = hashlib.sha256(f"{image.shape}".encode() + image.tobytes()).hexdigest()
+    if key not in _PNG_MEMO:
+        buf = io.BytesIO()
+        Image.fromarray(image).save(buf, format="PNG")
+        if len(_PNG_MEMO) >= 2:
+            _PNG_MEMO.clear()
+        _PNG_MEMO[key] = buf.getvalue()
+    return _PNG_MEMO[key]
 
 
 def obj_files(stem: str, vertices: np.ndarray, mesh: GenericMesh | None = None,
@@ -116,75 +126,6 @@ def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None =
             for name, data in obj_files(path.stem, vertices, mesh, appearance, texture).items()]
 
 
-
-
-_PARTS: dict[int, tuple] = {}
-
-
-def _material_parts(mesh: GenericMesh) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """Per ICT material with triangles: its name, its (vertex, uv) pairs (n, 2)
-    and its triangles over them (m, 3). glTF vertices carry one uv, so vertices
-    are split on uv seams. Topology only: computed once per mesh."""
-    cached = _PARTS.get(id(mesh))
-    if cached is not None and cached[0] is mesh:
-        return cached[1]
-    parts = []
-    tris, tmat = mesh.triangles, mesh.triangle_material
-    uv_tris = mesh.triangle_uvs  # per-corner uv index, in mesh.triangles' order
-    for k, name in enumerate(mesh.materials):
-        sel = tmat == k
-        if not sel.any():
-            continue
-        pairs = np.stack([tris[sel].ravel(), uv_tris[sel].ravel()], axis=1)
-        uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
-        parts.append((name, uniq, inverse.reshape(-1, 3)))
-    _PARTS[id(mesh)] = (mesh, parts)
-    return parts
-
-
-def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None,
-              texture: np.ndarray | None = None) -> bytes:
-    """glTF 2.0 binary of the face, one mesh per ICT material (metres); with
-    ``texture`` (S, S, 3) uint8, the face skin's base colour is that image."""
-    import trimesh
-    from trimesh.visual.material import PBRMaterial
-    from trimesh.visual.texture import TextureVisuals
-
-    mesh = mesh or load_generic_mesh()
-    styles, _ = load_materials()
-    colors = appearance_colors(mesh, appearance)
-    scene = trimesh.Scene()
-    for name, uniq, local_faces in _material_parts(mesh):
-        style = styles.get(name)
-        positions = vertices[uniq[:, 0]] * GLB_SCALE
-        if style is not None and style.eye:
-            # glTF vertex colours and colour factors are linear light
-            rgba = np.c_[srgb_to_linear(colors[uniq[:, 0]]), np.ones(len(uniq))]
-            part = trimesh.Trimesh(positions, local_faces, vertex_colors=(rgba * 255).round().astype(np.uint8),
-                                   process=False)
-        else:
-            color = tuple(srgb_to_linear(_skin_color(name, style, appearance))) if style else (1.0, 1.0, 1.0)
-            alpha = style.alpha if style else 1.0
-            image = None
-            if texture is not None and name == TEXTURED_MATERIAL:
-                from PIL import Image
-
-                image, color = Image.fromarray(np.asarray(texture, dtype=np.uint8)), (1.0, 1.0, 1.0)
-            material = PBRMaterial(name=name, baseColorFactor=[*color, alpha], baseColorTexture=image,
-                                   metallicFactor=style.metallic if style else 0.0,
-                                   roughnessFactor=style.roughness if style else 0.5,
-                                   alphaMode="BLEND" if alpha < 1 else "OPAQUE", doubleSided=alpha < 1)
-            part = trimesh.Trimesh(positions, local_faces,
-                                   visual=TextureVisuals(uv=mesh.uvs[uniq[:, 1]], material=material),
-                                   process=False)
-        scene.add_geometry(part, node_name=name, geom_name=name)
-    return scene.export(file_type="glb")
-
-
-def write_glb(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
-              appearance: Appearance | None = None, texture: np.ndarray | None = None) -> Path:
-    """Write a GLB atomically."""
-    return write_bytes_atomic(path, glb_bytes(vertices, mesh, appearance, texture))
 
 
 def ply_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None) -> bytes:

@@ -244,6 +244,29 @@ def _check_archive(a: dict[str, np.ndarray], name: str) -> None:
     in_range("landmarks_multipie68", landmarks, 0, n)
 
 
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Area-weighted unit vertex normals.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+    triangles : (T, 3) int
+    n_vertices : int
+
+    Returns
+    -------
+    (V, 3) float
+        Zero for vertices on no triangle.
+    """
+    a, b, c = vertices[triangles[:, 0]], vertices[triangles[:, 1]], vertices[triangles[:, 2]]
+    n = np.cross(b - a, c - a)
+    out = np.zeros((n_vertices, 3))
+    for k in range(3):
+        out[:, k] = np.bincount(triangles.ravel(), weights=np.repeat(n[:, k], 3), minlength=n_vertices)
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
+
+
 @lru_cache(maxsize=2)
 def load_generic_mesh(path: str | None = None) -> GenericMesh:
     """Load (once) the generic head from the vendored ICT archive.

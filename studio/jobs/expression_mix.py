@@ -69,7 +69,8 @@ def run(studio: Studio, request: ExpressionMixRequest) -> ExpressionMixRun:
     ``expression-mix`` folder, or ``force``).
     """
     from ..animation.expression_transfer import check_mix, parse_mix
-    from ..formats.mesh_export import write_glb, write_obj, write_ply
+    from ..formats.glb import write_glb
+    from ..formats.mesh_export import write_obj, write_ply
 
     r = request
     weights = check_mix(r.weights) if isinstance(r.weights, dict) else parse_mix(r.weights)

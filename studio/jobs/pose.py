@@ -92,7 +92,8 @@ def _write_pose(face: Face, vertices: np.ndarray, targets: tuple[OutputFile, ...
             os.replace(scratch / out.name, temporaries[0])
             os.replace(scratch / out.with_suffix(".mtl").name, temporaries[1])
         else:
-            from ..formats.mesh_export import write_glb, write_ply
+            from ..formats.glb import write_glb
+            from ..formats.mesh_export import write_ply
 
             {".glb": write_glb, ".ply": write_ply}[suffix](temporaries[0], vertices, face.mesh, face.appearance)
     return out

@@ -10,7 +10,7 @@ import streamlit as st
 
 from ...animation.faps import EXPRESSIONS
 from ...formats.face_files import blendshape_glb
-from ...formats.mesh_export import glb_bytes
+from ...formats.glb import glb_bytes
 from .. import state
 from ..widgets import PREVIEW_ANTIALIAS, PREVIEW_SIZE
 

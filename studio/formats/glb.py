@@ -1,0 +1,192 @@
+"""GLB, the binary glTF 2.0 container, and the still face in it.
+
+:class:`GLBBuilder` collects a document's binary buffer, buffer views and
+accessors; :func:`glb_container` packs the document and its buffer into the
+GLB's chunks. :func:`glb_bytes` writes a still face: one mesh and node per
+ICT material (named after it), each with positions (metres, the glTF unit),
+smooth vertex normals (without them glTF viewers shade flat), texture
+coordinates (vertices are split on uv seams, as a glTF vertex has one uv) and
+the painted colours as linear vertex colours over a white base colour; with a
+skin texture, the face skin's base colour is that image instead. The morph
+target writers (:mod:`.gltf`) use the same container. Output is
+deterministic: the same face gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..base.atomic import write_bytes_atomic
+from ..generic.appearance import Appearance, load_materials, srgb_to_linear
+from ..generic.mesh import GenericMesh, load_generic_mesh, vertex_normals
+from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
+
+#: glTF's unit is the metre.
+GLB_SCALE = 1e-3
+#: glTF component types and buffer-view targets
+FLOAT, UINT = 5126, 5125
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+
+class GLBBuilder:
+    """A glTF document's one binary buffer, its buffer views and accessors, as they are added."""
+
+    def __init__(self):
+        self.blob = bytearray()
+        self.views, self.accessors = [], []
+
+    def add(self, array: np.ndarray, kind: str, comp: int, target: int | None = None, minmax=False) -> int:
+        """An accessor of ``array`` (``kind``: "SCALAR", "VEC3"...; ``comp``: its component type): its index."""
+        data = np.ascontiguousarray(array)
+        while len(self.blob) % 4:
+            self.blob.append(0)
+        view = {"buffer": 0, "byteOffset": len(self.blob), "byteLength": data.nbytes}
+        if target is not None:
+            view["target"] = target
+        self.blob += data.tobytes()
+        self.views.append(view)
+        acc = {"bufferView": len(self.views) - 1, "componentType": comp, "count": int(len(data)), "type": kind}
+        if minmax:  # glTF wants arrays, one entry per component, even for scalars
+            acc["min"] = np.atleast_1d(data.min(axis=0)).tolist()
+            acc["max"] = np.atleast_1d(data.max(axis=0)).tolist()
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+    def add_bytes(self, data: bytes) -> int:
+        """A buffer view of raw bytes (an image): its index."""
+        while len(self.blob) % 4:
+            self.blob.append(0)
+        self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(data)})
+        self.blob += data
+        return len(self.views) - 1
+
+    def sparse_target(self, delta: np.ndarray) -> int:
+        """A VEC3 accessor of zeros with the non-zero rows stored sparse."""
+        rows = np.flatnonzero(np.abs(delta).max(axis=1) > 1e-7).astype(np.uint32)
+        # bounds of the values as stored: float32, zero outside the sparse rows
+        stored = np.zeros((len(delta), 3), dtype=np.float32)
+        stored[rows] = delta[rows]
+        acc = {"componentType": FLOAT, "count": int(len(delta)), "type": "VEC3",
+               "min": stored.min(axis=0).tolist(), "max": stored.max(axis=0).tolist()}
+        if len(rows):
+            while len(self.blob) % 4:
+                self.blob.append(0)
+            self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": rows.nbytes})
+            self.blob += rows.tobytes()
+            idx_view = len(self.views) - 1
+            vals = np.ascontiguousarray(delta[rows], dtype=np.float32)
+            self.views.append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": vals.nbytes})
+            self.blob += vals.tobytes()
+            acc["sparse"] = {"count": int(len(rows)), "indices": {"bufferView": idx_view, "componentType": UINT},
+                             "values": {"bufferView": len(self.views) - 1}}
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+
+
+
+def glb_container(doc: dict, b: GLBBuilder) -> bytes:
+    """The binary container of a document and its buffer."""
+    while len(b.blob) % 4:
+        b.blob.append(0)
+    doc.update(accessors=b.accessors, bufferViews=b.views, buffers=[{"byteLength": len(b.blob)}])
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * ((4 - len(js) % 4) % 4)
+    total = 12 + 8 + len(js) + 8 + len(b.blob)
+    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
+            + struct.pack("<II", len(b.blob), 0x004E4942) + bytes(b.blob))
+
+
+
+
+_PARTS: dict[int, tuple] = {}
+
+
+def _material_parts(mesh: GenericMesh) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Per ICT material with triangles: its name, its (vertex, uv) pairs (n, 2)
+    and its triangles over them (m, 3). glTF vertices carry one uv, so vertices
+    are split on uv seams. Topology only: computed once per mesh."""
+    cached = _PARTS.get(id(mesh))
+    if cached is not None and cached[0] is mesh:
+        return cached[1]
+    parts = []
+    tris, tmat = mesh.triangles, mesh.triangle_material
+    uv_tris = mesh.triangle_uvs  # per-corner uv index, in mesh.triangles' order
+    for k, name in enumerate(mesh.materials):
+        sel = tmat == k
+        if not sel.any():
+            continue
+        pairs = np.stack([tris[sel].ravel(), uv_tris[sel].ravel()], axis=1)
+        uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
+        parts.append((name, uniq, inverse.reshape(-1, 3).astype(np.uint32)))
+    _PARTS[id(mesh)] = (mesh, parts)
+    return parts
+
+
+def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance: Appearance | None = None,
+              texture: np.ndarray | None = None) -> bytes:
+    """glTF 2.0 binary of a still face.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        The face in the generic topology, millimetres (written in metres).
+    mesh : GenericMesh, optional
+    appearance : Appearance, optional
+        Its colours (skin, iris, brows).
+    texture : (S, S, 3) uint8, optional
+        The face skin's colour map (a photo face).
+
+    Returns
+    -------
+    bytes
+    """
+    from .mesh_export import png_bytes
+
+    mesh = mesh or load_generic_mesh()
+    vertices = np.asarray(vertices, dtype=np.float64)
+    styles, _ = load_materials()
+    colors = srgb_to_linear(appearance_colors(mesh, appearance))
+    normals = vertex_normals(vertices, mesh.triangles, mesh.n_vertices).astype(np.float32)
+    b = GLBBuilder()
+    nodes, meshes, materials, extra = [], [], [], {}
+    for name, uniq, local in _material_parts(mesh):
+        style = styles.get(name)
+        used = uniq[:, 0]
+        alpha = style.alpha if style else 1.0
+        uv = mesh.uvs[uniq[:, 1]].astype(np.float32)
+        uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
+        attrs = {"POSITION": b.add((vertices[used] * GLB_SCALE).astype(np.float32), "VEC3", FLOAT, ARRAY_BUFFER,
+                                   minmax=True),
+                 "NORMAL": b.add(normals[used], "VEC3", FLOAT, ARRAY_BUFFER),
+                 "TEXCOORD_0": b.add(uv, "VEC2", FLOAT, ARRAY_BUFFER)}
+        pbr = {"baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
+               "roughnessFactor": style.roughness if style else 0.5}
+        if texture is not None and name == TEXTURED_MATERIAL:
+            extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
+                     "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
+                     "textures": [{"sampler": 0, "source": 0}]}
+            pbr["baseColorTexture"] = {"index": 0, "texCoord": 0}
+        else:  # the painted colours (skin, eyes, brows, lips), linear as glTF's vertex colours are
+            rgba = np.c_[colors[used], np.full(len(used), alpha)].astype(np.float32)
+            attrs["COLOR_0"] = b.add(rgba, "VEC4", FLOAT, ARRAY_BUFFER)
+        indices = b.add(local.reshape(-1), "SCALAR", UINT, ELEMENT_ARRAY_BUFFER)
+        materials.append({"name": name, "pbrMetallicRoughness": pbr, "alphaMode": "BLEND" if alpha < 1 else "OPAQUE",
+                          "doubleSided": alpha < 1})
+        meshes.append({"name": name, "primitives": [{"attributes": attrs, "indices": indices,
+                                                     "material": len(materials) - 1}]})
+        nodes.append({"name": name, "mesh": len(meshes) - 1})
+    doc = {"asset": {"version": "2.0", "generator": "Face Studio"}, "scene": 0,
+           "scenes": [{"nodes": list(range(len(nodes)))}], "nodes": nodes, "meshes": meshes,
+           "materials": materials, **extra}
+    return glb_container(doc, b)
+
+
+def write_glb(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
+              appearance: Appearance | None = None, texture: np.ndarray | None = None) -> Path:
+    """Write a still face's GLB atomically (see :func:`glb_bytes`)."""
+    return write_bytes_atomic(path, glb_bytes(vertices, mesh, appearance, texture))
