@@ -53,7 +53,7 @@ def _floats(doc, blob, k) -> np.ndarray:
     return np.frombuffer(blob, np.float32, acc["count"] * width, view["byteOffset"]).reshape(-1, width)
 
 
-def test_glb_has_smooth_normals_uvs_and_painted_colours(face_vertices, mesh):
+def test_glb_has_smooth_normals_uvs_and_colours(face_vertices, mesh):
     from studio.formats.glb import glb_bytes
     from studio.generic.mesh import vertex_normals
 
@@ -63,7 +63,14 @@ def test_glb_has_smooth_normals_uvs_and_painted_colours(face_vertices, mesh):
     want = vertex_normals(face_vertices, mesh.triangles, mesh.n_vertices)
     skin = doc["meshes"][[m["name"] for m in doc["meshes"]].index("M_Face")]["primitives"][0]
     attrs = skin["attributes"]
-    assert set(attrs) == {"POSITION", "NORMAL", "TEXCOORD_0", "COLOR_0"}
+    assert set(attrs) == {"POSITION", "NORMAL", "TEXCOORD_0"}
+    from studio.generic.appearance import load_materials, srgb_to_linear
+
+    styles, _ = load_materials()
+    factor = doc["materials"][skin["material"]]["pbrMetallicRoughness"]["baseColorFactor"]
+    np.testing.assert_allclose(factor, [*srgb_to_linear(styles["M_Face"].color), 1.0], atol=1e-12)
+    eyes = [m["primitives"][0]["attributes"] for m in doc["meshes"] if styles[m["name"]].eye]
+    assert eyes and all(set(a) == {"POSITION", "NORMAL", "COLOR_0"} for a in eyes)
     pos, normals = _floats(doc, blob, attrs["POSITION"]), _floats(doc, blob, attrs["NORMAL"])
     # each glTF vertex is a generic vertex (split on uv seams): its normal is that vertex's smooth normal
     sel = mesh.triangle_material == mesh.material_index("M_Face")
@@ -87,7 +94,7 @@ def test_glb_textured_skin_and_validator(tmp_path, face_vertices, mesh):
     textured = glb_bytes(face_vertices, mesh, texture=texture)
     doc, _ = _glb_document(textured)
     skin = doc["meshes"][[m["name"] for m in doc["meshes"]].index("M_Face")]
-    assert "COLOR_0" not in skin["primitives"][0]["attributes"] and doc["images"][0]["mimeType"] == "image/png"
+    assert doc["images"][0]["mimeType"] == "image/png"
     assert doc["materials"][skin["primitives"][0]["material"]]["pbrMetallicRoughness"]["baseColorTexture"] == {
         "index": 0, "texCoord": 0}
     if not HAVE_VALIDATOR:

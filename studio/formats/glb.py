@@ -6,8 +6,9 @@ GLB's chunks. :func:`glb_bytes` writes a still face: one mesh and node per
 ICT material (named after it), each with positions (metres, the glTF unit),
 smooth vertex normals (without them glTF viewers shade flat), texture
 coordinates (vertices are split on uv seams, as a glTF vertex has one uv) and
-the painted colours as linear vertex colours over a white base colour; with a
-skin texture, the face skin's base colour is that image instead. The morph
+its material's colour (the skin's from the face's appearance), or with a skin
+texture that image; the eyes carry their painted iris and pupil as vertex
+colours (with glTF's default material) instead of uvs. The morph
 target writers (:mod:`.gltf`) use the same container. Output is
 deterministic: the same face gives the same bytes.
 """
@@ -28,7 +29,7 @@ from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
 #: glTF's unit is the metre.
 GLB_SCALE = 1e-3
 #: glTF component types and buffer-view targets
-FLOAT, UINT = 5126, 5125
+FLOAT, UINT, UNSIGNED_BYTE = 5126, 5125, 5121
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
@@ -39,8 +40,10 @@ class GLBBuilder:
         self.blob = bytearray()
         self.views, self.accessors = [], []
 
-    def add(self, array: np.ndarray, kind: str, comp: int, target: int | None = None, minmax=False) -> int:
-        """An accessor of ``array`` (``kind``: "SCALAR", "VEC3"...; ``comp``: its component type): its index."""
+    def add(self, array: np.ndarray, kind: str, comp: int, target: int | None = None, minmax=False,
+            normalized: bool = False) -> int:
+        """An accessor of ``array`` (``kind``: "SCALAR", "VEC3"...; ``comp``: its component type;
+        ``normalized``: integers read as 0..1): its index."""
         data = np.ascontiguousarray(array)
         while len(self.blob) % 4:
             self.blob.append(0)
@@ -50,6 +53,8 @@ class GLBBuilder:
         self.blob += data.tobytes()
         self.views.append(view)
         acc = {"bufferView": len(self.views) - 1, "componentType": comp, "count": int(len(data)), "type": kind}
+        if normalized:
+            acc["normalized"] = True
         if minmax:  # glTF wants arrays, one entry per component, even for scalars
             acc["min"] = np.atleast_1d(data.min(axis=0)).tolist()
             acc["max"] = np.atleast_1d(data.max(axis=0)).tolist()
@@ -145,7 +150,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     -------
     bytes
     """
-    from .mesh_export import png_bytes
+    from .mesh_export import png_bytes, skin_color
 
     mesh = mesh or load_generic_mesh()
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -158,27 +163,36 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
         style = styles.get(name)
         used = uniq[:, 0]
         alpha = style.alpha if style else 1.0
-        uv = mesh.uvs[uniq[:, 1]].astype(np.float32)
-        uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
         attrs = {"POSITION": b.add((vertices[used] * GLB_SCALE).astype(np.float32), "VEC3", FLOAT, ARRAY_BUFFER,
                                    minmax=True),
-                 "NORMAL": b.add(normals[used], "VEC3", FLOAT, ARRAY_BUFFER),
-                 "TEXCOORD_0": b.add(uv, "VEC2", FLOAT, ARRAY_BUFFER)}
-        pbr = {"baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
+                 "NORMAL": b.add(normals[used], "VEC3", FLOAT, ARRAY_BUFFER)}
+        pbr = {"baseColorFactor": [1.0, 1.0, 1.0, alpha], "metallicFactor": style.metallic if style else 0.0,
                "roughnessFactor": style.roughness if style else 0.5}
-        if texture is not None and name == TEXTURED_MATERIAL:
-            extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
-                     "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
-                     "textures": [{"sampler": 0, "source": 0}]}
-            pbr["baseColorTexture"] = {"index": 0, "texCoord": 0}
-        else:  # the painted colours (skin, eyes, brows, lips), linear as glTF's vertex colours are
-            rgba = np.c_[colors[used], np.full(len(used), alpha)].astype(np.float32)
-            attrs["COLOR_0"] = b.add(rgba, "VEC4", FLOAT, ARRAY_BUFFER)
-        indices = b.add(local.reshape(-1), "SCALAR", UINT, ELEMENT_ARRAY_BUFFER)
-        materials.append({"name": name, "pbrMetallicRoughness": pbr, "alphaMode": "BLEND" if alpha < 1 else "OPAQUE",
-                          "doubleSided": alpha < 1})
-        meshes.append({"name": name, "primitives": [{"attributes": attrs, "indices": indices,
-                                                     "material": len(materials) - 1}]})
+        if style is not None and style.eye:
+            # the painted iris and pupil: linear vertex colours as normalised bytes, which every
+            # reader takes (trimesh ignores float ones)
+            rgba = np.rint(np.c_[colors[used], np.ones(len(used))] * 255).astype(np.uint8)
+            attrs["COLOR_0"] = b.add(rgba, "VEC4", UNSIGNED_BYTE, ARRAY_BUFFER, normalized=True)
+        else:
+            uv = mesh.uvs[uniq[:, 1]].astype(np.float32)
+            uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
+            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", FLOAT, ARRAY_BUFFER)
+            if texture is not None and name == TEXTURED_MATERIAL:
+                extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
+                         "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
+                         "textures": [{"sampler": 0, "source": 0}]}
+                pbr["baseColorTexture"] = {"index": 0, "texCoord": 0}
+            elif style is not None:  # one colour per material (the skin's from the appearance), linear
+                pbr["baseColorFactor"] = [*(float(c) for c in srgb_to_linear(skin_color(name, style, appearance))),
+                                          alpha]
+        primitive = {"attributes": attrs, "indices": b.add(local.reshape(-1), "SCALAR", UINT, ELEMENT_ARRAY_BUFFER)}
+        if "COLOR_0" not in attrs:
+            # the painted eyes keep glTF's default material (white, times their colours): a reader
+            # such as trimesh takes a primitive's material over its vertex colours
+            materials.append({"name": name, "pbrMetallicRoughness": pbr,
+                              "alphaMode": "BLEND" if alpha < 1 else "OPAQUE", "doubleSided": alpha < 1})
+            primitive["material"] = len(materials) - 1
+        meshes.append({"name": name, "primitives": [primitive]})
         nodes.append({"name": name, "mesh": len(meshes) - 1})
     doc = {"asset": {"version": "2.0", "generator": "Face Studio"}, "scene": 0,
            "scenes": [{"nodes": list(range(len(nodes)))}], "nodes": nodes, "meshes": meshes,

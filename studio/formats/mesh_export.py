@@ -62,7 +62,8 @@ def obj_text(vertices: np.ndarray, mesh: GenericMesh, mtl_name: str) -> str:
     return out.getvalue()
 
 
-def _skin_color(name: str, style, appearance: Appearance | None):
+def skin_color(name: str, style, appearance: Appearance | None):
+    """A material's sRGB colour: the appearance's skin colour for the skin materials, else the style's."""
     if appearance is not None and appearance.skin_color is not None and name in SKIN_MATERIALS:
         return tuple(appearance.skin_color)
     return style.color
@@ -76,7 +77,7 @@ def mtl_text(appearance: Appearance | None = None, skin_texture: str | None = No
     for name, s in styles.items():
         shininess = (1.0 - s.roughness) ** 2 * 900 + 10
         textured = skin_texture is not None and name == TEXTURED_MATERIAL
-        kd = (1.0, 1.0, 1.0) if textured else _skin_color(name, s, appearance)
+        kd = (1.0, 1.0, 1.0) if textured else skin_color(name, s, appearance)
         lines += [f"newmtl {name}", "Ka 0 0 0", "Kd %.4f %.4f %.4f" % kd, "Ks 0.04 0.04 0.04",
                   f"Ns {shininess:.1f}", f"d {s.alpha:.3f}", "illum 2"]
         lines += [f"map_Kd {skin_texture}", ""] if textured else [""]
