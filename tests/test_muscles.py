@@ -7,7 +7,7 @@ import pytest
 
 from studio.animation.muscles import linear_field, load_actuators, load_muscles, parse_muscles, sphincter_field
 from studio.animation.rig import FaceRig
-from studio.animation.skin import SkinSheet
+from studio.animation.skin import SkinSheet, edges_of
 from studio.base.errors import DataFileError, StudioError
 from studio.base.datafile import load_versioned_toml
 from studio.base.paths import generic_face_dir
@@ -215,3 +215,13 @@ def test_rig_rejects_bad_input(mesh, rig):
     st.contractions = np.zeros(3)
     with pytest.raises(StudioError, match="contractions"):
         rig.deform(st)
+
+
+def test_edges_of_is_every_undirected_edge_once_in_order():
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        tris = rng.integers(0, rng.integers(3, 60), (rng.integers(1, 80), 3))
+        want = sorted({tuple(sorted((int(t[a]), int(t[b])))) for t in tris for a, b in ((0, 1), (1, 2), (2, 0))})
+        got = edges_of(tris)
+        assert got.dtype == tris.dtype and [tuple(e) for e in got.tolist()] == want
+    assert edges_of(np.zeros((0, 3), dtype=np.int32)).shape == (0, 2)

@@ -71,6 +71,8 @@ class GenericMesh:
     expression_names: tuple[str, ...]
     landmarks68: np.ndarray
     source: Path = field(repr=False)
+    #: the archive's expression offsets as read (cm), when the loader has them at hand
+    expression_offsets_cm: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_vertices(self) -> int:
@@ -89,9 +91,12 @@ class GenericMesh:
 
     @cached_property
     def expression_deltas(self) -> np.ndarray:
-        """(E, V, 3) float32 expression offsets at weight 1, millimetres (loaded on first use)."""
-        with np.load(self.source, allow_pickle=False) as archive:
-            return (archive["expression_deltas"] * np.float32(MM_PER_CM)).astype(np.float32)
+        """(E, V, 3) float32 expression offsets at weight 1, millimetres (converted on first use)."""
+        raw = self.expression_offsets_cm
+        if raw is None:
+            with np.load(self.source, allow_pickle=False) as archive:
+                raw = archive["expression_deltas"]
+        return (raw * np.float32(MM_PER_CM)).astype(np.float32)
 
     @cached_property
     def triangles(self) -> np.ndarray:
@@ -300,6 +305,7 @@ def load_generic_mesh(path: str | None = None) -> GenericMesh:
         expression_names=tuple(str(n) for n in a["expression_names"]),
         landmarks68=a["landmarks_multipie68"].astype(np.int64),
         source=source,
+        expression_offsets_cm=a["expression_deltas"],
     )
     for arr in (mesh.vertices, mesh.identity_deltas):
         arr.setflags(write=False)

@@ -77,6 +77,8 @@ def run(studio: Studio, request: AnimateRequest, progress=None, warn=None) -> An
         trajectory = read_trajectory(r.trajectory)
         count, fps = len(trajectory), trajectory.fps
     face = read_face(r.face, studio.context)
+    if suffix != ".glb":  # the GL context is made while the rig is built
+        studio.context.renderer.warm_up(size, antialias=r.antialias)
     animator = face.animator
     states = animator.states(track, warn) if r.fap is not None else animator.trajectory_states(trajectory)
     with target.writing() as tmp:

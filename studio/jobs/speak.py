@@ -127,6 +127,8 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
     size = check_size(size, maximum=MAX_CLIP_SIZE)
     if view not in VIEWS:
         raise StudioError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
+    if {p.suffix.lower() for p in paths} & {".mp4", ".gif"}:  # the GL context is made while the rig is built
+        studio.context.renderer.warm_up(size, antialias=False)
     speech = synthesize(text, voice, rate_wpm)
     if speech.duration > max_seconds:
         raise StudioError(f"the text takes {speech.duration:.0f} s to say; a clip holds at most {max_seconds:g} s")
