@@ -7,6 +7,7 @@ import argparse
 import logging
 import os
 import sys
+from pathlib import Path
 
 from . import __version__
 from .base.errors import StudioError
@@ -117,7 +118,18 @@ def _studio():
     return Studio()
 
 
+def _draws(size: int, formats=("png",), antialias: bool = True) -> None:
+    """The command will draw pictures of ``size`` (``antialias``: stills; False:
+    a clip's frames): a helper process may start importing the GL stack now
+    (:mod:`studio.render.helper`)."""
+    if "png" in formats:
+        from .render.helper import start_helper
+
+        start_helper(size, antialias)
+
+
 def cmd_random(args) -> int:
+    _draws(args.size, args.formats if args.count == 1 else ("png",))
     from .jobs import random
 
     request = random.RandomRequest(args.out, args.count, args.seed, args.sigma, args.formats, args.size, args.force)
@@ -142,6 +154,8 @@ def cmd_crowd(args) -> int:
 
 
 def cmd_identikit(args) -> int:
+    if not args.list and args.out:
+        _draws(args.size, args.formats)
     from .jobs import identikit
 
     studio = _studio()
@@ -162,6 +176,7 @@ def cmd_identikit(args) -> int:
 
 
 def cmd_photo(args) -> int:
+    _draws(args.size, args.formats)
     from .jobs import photo
 
     request = photo.PhotoRequest(args.image, args.out, args.landmarks, args.face, args.profile,
@@ -187,6 +202,8 @@ def cmd_app(args) -> int:
 
 
 def cmd_caricature(args) -> int:
+    if not args.list and args.out:
+        _draws(args.size, args.formats)
     import numpy as np
 
     from .jobs import caricature
@@ -210,6 +227,7 @@ def cmd_caricature(args) -> int:
 
 
 def cmd_expression_mix(args) -> int:
+    _draws(args.size, args.formats)
     from .jobs import expression_mix
 
     request = expression_mix.ExpressionMixRequest(args.face, tuple(args.weights), args.out, args.method,
@@ -230,6 +248,7 @@ def cmd_blendshapes(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
+    _draws(args.size, args.formats)
     from .jobs import calibrate
 
     result = calibrate.run(_studio(), calibrate.CalibrateRequest(args.face, args.out, args.formats, args.size,
@@ -281,6 +300,8 @@ def cmd_viseme(args) -> int:
 
 
 def cmd_animate(args) -> int:
+    if Path(str(args.out)).suffix.lower() != ".glb":
+        _draws(args.size, antialias=args.antialias)
     from .jobs import animate
 
     request = animate.AnimateRequest(args.face, args.out, args.fap, args.trajectory, args.view, args.size,
@@ -297,6 +318,8 @@ def cmd_speak(args) -> int:
         for v in voices():
             print(f"{(v.languages or ('',))[0]:16s} {v.identifier:28s} {v.name}")
         return 0
+    if {Path(str(o)).suffix.lower() for o in args.out} & {".mp4", ".gif"}:
+        _draws(args.size, antialias=False)
     from .jobs import speak
 
     if (args.text is None) == (args.text_file is None):
@@ -519,6 +542,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``face-studio`` command (``argv``: its arguments; default the process's
+    own, which also lets still pictures be drawn by a helper process: see
+    :mod:`studio.render.helper`)."""
+    if argv is None:  # this process runs one command: a helper process may draw
+        from .render.helper import allow_helper
+
+        allow_helper()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

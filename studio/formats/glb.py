@@ -125,8 +125,11 @@ def _material_parts(mesh: GenericMesh) -> list[tuple[str, np.ndarray, np.ndarray
         sel = tmat == k
         if not sel.any():
             continue
-        pairs = np.stack([tris[sel].ravel(), uv_tris[sel].ravel()], axis=1)
-        uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
+        # one integer per (vertex, uv) pair: a 1-D unique, ten times faster than unique(axis=0), same order
+        n_uv = int(uv_tris.max()) + 1
+        code, inverse = np.unique(tris[sel].ravel().astype(np.int64) * n_uv + uv_tris[sel].ravel(),
+                                  return_inverse=True)
+        uniq = np.stack([code // n_uv, code % n_uv], axis=1)
         parts.append((name, uniq, inverse.reshape(-1, 3).astype(np.uint32)))
     _PARTS[id(mesh)] = (mesh, parts)
     return parts

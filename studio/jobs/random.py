@@ -61,6 +61,8 @@ def run(studio: Studio, request: RandomRequest, progress: Callable[[int, int], N
     formats = check_formats(r.formats, FACE_FORMATS)
     size = check_size(r.size)
     target = OutputFolder(r.out, "random", r.force)
+    if "png" in formats or count > 1:  # the GL context is made while the faces are
+        studio.context.renderer.warm_up(size)
     faces = studio.random_faces(count, seed, sigma)
     with target.writing() as stage:
         written = write_random_into(stage, faces, seed, sigma, formats, size, progress)

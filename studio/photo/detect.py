@@ -465,6 +465,20 @@ def _exit_text(code: int | None) -> str:
     return f"exit code {code}"
 
 
+def _without_plotting() -> None:
+    """Stand-ins for matplotlib in the worker: MediaPipe's solutions package imports
+    its drawing helpers, and they pyplot (two thirds of MediaPipe's 1.1 s import),
+    which landmark detection never uses. Only this process, which only detects,
+    gets them."""
+    import types
+
+    if "matplotlib" in sys.modules:
+        return
+    package, pyplot = types.ModuleType("matplotlib"), types.ModuleType("matplotlib.pyplot")
+    package.pyplot = pyplot
+    sys.modules["matplotlib"], sys.modules["matplotlib.pyplot"] = package, pyplot
+
+
 def _serve(fd: int) -> None:
     """The worker's loop (in its own process; stdout and stderr are its log):
     the caller's ``sys.path``, then (name, factory, image) in and
@@ -474,6 +488,7 @@ def _serve(fd: int) -> None:
         sys.path[:] = conn.recv()
     except EOFError:
         return
+    _without_plotting()
     made: dict[str, tuple[Callable[[], Backend], Backend]] = {}
     while True:
         try:

@@ -216,7 +216,18 @@ class FaceRenderer:
         e.g. the calibration, and the first :meth:`render` finds it made).
         A failure is left to that first render, which reports it."""
         check_size(size, minimum=MIN_RENDER_SIZE)
+        if self._helper(int(size), bool(antialias)) is not None:
+            return  # the helper process makes its context as it starts
         self._worker().submit(self._renderer, int(size), int(size), bool(antialias))
+
+    def _helper(self, size: int, antialias: bool):
+        """The helper process that draws this renderer's stills, or None
+        (:mod:`.helper`: a one-shot command's, for the generic face only)."""
+        if self._mesh is not load_generic_mesh() or self._fdps is not load_feature_points():
+            return None
+        from .helper import helper
+
+        return helper(size, antialias)
 
     def render(self, vertices: np.ndarray, view: str | View = "front", size: int = 512,
                skin_color: tuple[float, float, float] | None = None,
@@ -264,6 +275,10 @@ class FaceRenderer:
         if not np.isfinite(vertices).all():
             raise StudioError("vertices contain NaN or infinite values")
         colors = self._check_look(brow_thickness, colors)
+        remote = self._helper(int(size), bool(antialias))
+        if remote is not None:
+            return remote.call("render", vertices, view, int(size), skin_color, iris_color, only, cut_above_y,
+                               bool(antialias), float(brow_thickness), colors)
         job = self._worker().submit(self._render_here, vertices, view, int(size), skin_color, iris_color, only,
                                     cut_above_y, bool(antialias), float(brow_thickness), colors)
         return job.result()
@@ -312,6 +327,11 @@ class FaceRenderer:
         view = self._view(view)
         check_size(size, minimum=MIN_RENDER_SIZE)
         colors = self._check_look(brow_thickness, colors)
+        remote = self._helper(int(size), False)
+        if remote is not None:
+            from .helper import RemoteSequence
+
+            return RemoteSequence(remote, int(size), (view, int(size), skin_color, iris_color, brow_thickness, colors))
         g = self._geometry
         if colors is None:
             rgba = g.colors(skin_color, iris_color, brow_thickness)

@@ -1,0 +1,275 @@
+"""Still pictures drawn by a helper process, on the machine's other core.
+
+A one-shot command spends about a second importing the OpenGL stack
+(trimesh, PyOpenGL, pyrender) and making a GL context before its first
+picture, and the calibration, the exports and that import all hold
+Python's one interpreter lock: on a thread they take turns. A forked helper
+process does the import, makes the context and draws while the command
+works on: ``face-studio random --count 1`` took 3.5 s with the GL thread
+and 2.6 s with the helper (2 cores; ``benchmarks/bench_cold.py``).
+
+Only a front end that runs one command per process turns it on
+(:func:`allow_helper`; the CLI does); the app, a crowd worker and a library
+caller keep the GL thread. The helper is forked at the renderer's first
+:meth:`~.renderer.FaceRenderer.warm_up` or render, when this process has
+made no GL context of its own, from the state the command has then (the
+generic face loaded), and draws with an ordinary
+:class:`~.renderer.FaceRenderer` of its own: the same code, the same pixels.
+It stops when the command's process does (its end of the pipe closes), and
+never runs anything of the command's: it leaves with ``os._exit``.
+"""
+
+from __future__ import annotations
+
+import atexit
+import itertools
+import logging
+import os
+import signal
+import sys
+import threading
+import types
+from collections import deque
+from concurrent.futures import Future
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from ..base.errors import StudioError
+
+log = logging.getLogger(__name__)
+
+_allowed = False
+_owner = 0  #: the process that allowed it
+_helper: "RenderHelper | None" = None
+_lock = threading.Lock()
+
+
+def allow_helper(allowed: bool = True) -> None:
+    """Let still renders of the generic face go to a helper process (a one-shot
+    front end's choice: see the module's notes). For this process only: a
+    process forked from it (a multiprocessing worker) draws itself."""
+    global _allowed, _owner
+    _allowed, _owner = bool(allowed), os.getpid()
+
+
+def _mine() -> bool:
+    return _allowed and _owner == os.getpid()
+
+
+def start_helper(size: int, antialias: bool = True) -> None:
+    """Start the helper now, if allowed (a front end that knows its command will
+    draw ``size`` pictures: the helper imports while this process does)."""
+    global _helper
+    with _lock:
+        if _mine() and _helper is None and isinstance(size, int) and 16 <= size <= 4096:
+            try:
+                _helper = RenderHelper(size, antialias)
+            except OSError as exc:
+                log.info("no render helper process (%s): rendering on a thread", exc)
+
+
+def helper(size: int, antialias: bool) -> "RenderHelper | None":
+    """The running helper, started (warming up a ``size`` context) if allowed and
+    not yet started; None where renders stay on this process's GL thread."""
+    global _helper
+    from .renderer import FaceRenderer
+
+    if not _mine():
+        return None
+    with _lock:
+        if _helper is not None and not _helper.alive:
+            _helper = None  # it stopped (its failure was reported): this process draws from now on
+            allow_helper(False)
+            return None
+        if _helper is None and not FaceRenderer._offscreen and FaceRenderer._executor is None:
+            try:
+                _helper = RenderHelper(size, antialias)
+            except OSError as exc:  # no fork (resource limits): the GL thread draws
+                log.info("no render helper process (%s): rendering on a thread", exc)
+                allow_helper(False)
+        return _helper
+
+
+class RenderHelper:
+    """A forked process that renders for this one (see the module's notes).
+
+    Calls are answered in order; a reader thread takes the answers, so
+    several may be under way (a clip's next frame is asked for while the last
+    is drawn) without either process blocking on a full pipe.
+    """
+
+    def __init__(self, size: int, antialias: bool):
+        import multiprocessing.connection as mpc
+
+        ours, theirs = mpc.Pipe(duplex=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the helper: never returns into the command's code
+            code = 1
+            try:
+                ours.close()
+                code = _serve(theirs, size, antialias)
+            finally:
+                os._exit(code)
+        theirs.close()
+        log.info("still pictures are drawn by a helper process (pid %d)", pid)
+        self.pid, self._conn, self.alive = pid, ours, True
+        self._lock = threading.Lock()
+        self._waiting: deque[Future] = deque()
+        self._stopped: str | None = None
+        threading.Thread(target=self._read, name="face-studio-render-helper", daemon=True).start()
+        atexit.register(self.stop)
+
+    def submit(self, method: str, *args) -> Future:
+        """Ask the helper for ``method(*args)`` (see :func:`_serve`); its future result."""
+        future: Future = Future()
+        with self._lock:
+            if self._stopped is not None:
+                raise StudioError(self._stopped)
+            self._waiting.append(future)
+            try:
+                self._conn.send((method, args))
+            except (OSError, ValueError):  # the pipe is gone: the reader says why
+                pass
+        return future
+
+    def call(self, method: str, *args):
+        """:meth:`submit`, waited for."""
+        return self.submit(method, *args).result()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                kind, value = self._conn.recv()
+            except (EOFError, OSError):
+                break
+            future = self._waiting.popleft()
+            if kind == "error":
+                future.set_exception(value)
+            else:
+                future.set_result(value)
+        with self._lock:
+            self.alive = False
+            self._stopped = f"the render helper process stopped ({self._exit_status()})"
+            while self._waiting:
+                self._waiting.popleft().set_exception(StudioError(self._stopped))
+
+    def _exit_status(self) -> str:
+        try:
+            _, status = os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            return "exit status unknown"
+        if os.WIFSIGNALED(status):
+            return f"killed by signal {os.WTERMSIG(status)}"
+        return f"exit code {os.WEXITSTATUS(status)}"
+
+    def stop(self) -> None:
+        """End the helper (at the command's exit) and reap it."""
+        if not self.alive:
+            return
+        try:
+            os.kill(self.pid, signal.SIGTERM)  # at once, even if still importing
+            os.waitpid(self.pid, 0)
+        except (OSError, ChildProcessError):  # (or the reader reaped it)
+            pass
+
+
+class RemoteSequence:
+    """A :class:`~.sequence.FrameSequence` whose frames the helper draws (the same
+    methods; made by :meth:`FaceRenderer.sequence <.renderer.FaceRenderer.sequence>`)."""
+
+    def __init__(self, remote: RenderHelper, size: int, arguments: tuple):
+        self._remote, self.size = remote, size
+        self._id = remote.call("sequence_open", arguments)
+
+    def render(self, vertices: np.ndarray) -> np.ndarray:
+        """(size, size, 3) uint8 sRGB frame of (V, 3) vertices (mm)."""
+        return self._remote.call("sequence_frame", self._id, _vertices(vertices))
+
+    def frames(self, vertices: Iterable[np.ndarray], ahead: int = 2) -> Iterator[np.ndarray]:
+        """Frames of a stream of vertex arrays, in order; up to ``ahead`` are drawn
+        while the caller makes the next vertices."""
+        pending: deque[Future] = deque()
+        for v in vertices:
+            pending.append(self._remote.submit("sequence_frame", self._id, _vertices(v)))
+            if len(pending) > ahead:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+    def close(self) -> None:
+        if self._id is not None:
+            ident, self._id = self._id, None
+            if self._remote.alive:
+                self._remote.call("sequence_close", ident)
+
+    def __enter__(self) -> "RemoteSequence":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _vertices(vertices) -> np.ndarray:
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or not np.isfinite(v).all():
+        raise StudioError("vertices must be a finite (V, 3) array")
+    return v
+
+
+def _serve(conn, size: int, antialias: bool) -> int:
+    """The helper's life: import, make the context, answer calls until the pipe closes.
+
+    Calls: ``("render", args)`` (:meth:`.renderer.FaceRenderer.render`),
+    ``("sequence_open", (args,))`` (:meth:`~.renderer.FaceRenderer.sequence`: an
+    id), ``("sequence_frame", (id, vertices))`` (a frame) and
+    ``("sequence_close", (id,))``.
+    """
+    global _lock
+    _lock = threading.Lock()  # (forked while the command held it)
+    allow_helper(False)  # this process draws itself
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl+C is the command's to handle; its exit ends this
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    # pyrender's package imports its window viewer (pyglet, a seventh of its import
+    # time); this process only draws offscreen, so it gets a stand-in
+    viewer = types.ModuleType("pyrender.viewer")
+    viewer.Viewer = None
+    sys.modules.setdefault("pyrender.viewer", viewer)
+    from .renderer import FaceRenderer, default_renderer
+
+    renderer = default_renderer()
+    try:
+        renderer.warm_up(size, antialias)
+    except Exception:  # noqa: BLE001 - the first render reports it
+        pass
+    sequences: dict[int, object] = {}
+    numbers = itertools.count()
+
+    def answer(method: str, args: tuple):
+        if method == "render":
+            return renderer.render(*args)
+        if method == "sequence_open":
+            number = next(numbers)
+            sequences[number] = renderer.sequence(*args[0])
+            return number
+        if method == "sequence_frame":
+            return sequences[args[0]].render(args[1])
+        if method == "sequence_close":
+            return sequences.pop(args[0]).close()
+        raise StudioError(f"the render helper has no call {method!r}")
+
+    while True:
+        try:
+            method, args = conn.recv()
+        except (EOFError, OSError):
+            return 0
+        try:
+            reply = ("ok", answer(method, args))
+        except Exception as exc:  # noqa: BLE001 - sent back, raised there
+            reply = ("error", exc if isinstance(exc, StudioError) else StudioError(f"{type(exc).__name__}: {exc}"))
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return 0

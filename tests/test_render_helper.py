@@ -1,0 +1,68 @@
+"""Still pictures drawn by a helper process (studio/render/helper.py): the same
+bytes as the GL thread draws, the helper gone with its command, and a helper
+that dies reported in one line. Each case runs in a fresh interpreter, as a
+command does (the helper is forked: never from the test process)."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from studio import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+WORDS = ["random", "--count", "2", "--seed", "5", "--size", "64", "--formats", "fdp,png"]
+
+pytestmark = pytest.mark.render
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_the_helper_draws_the_same_bytes_and_leaves_with_its_command(tmp_path, capsys):
+    proc = subprocess.run([sys.executable, "-m", "studio.cli", "--verbose", *WORDS, "--out", str(tmp_path / "h")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    started = re.search(r"drawn by a helper process \(pid (\d+)\)", proc.stderr)
+    assert started, proc.stderr[-2000:]
+    with pytest.raises(ProcessLookupError):  # reaped: not even a zombie is left
+        os.kill(int(started.group(1)), 0)
+    # the same command in this process, on its GL thread
+    assert cli.main([*WORDS, "--out", str(tmp_path / "t")]) == 0
+    helper, thread = _files(tmp_path / "h"), _files(tmp_path / "t")
+    assert sorted(helper) == sorted(thread) and "contact_sheet.png" in helper
+    assert helper == thread
+
+
+def test_a_helper_that_dies_is_reported_in_one_line(tmp_path):
+    code = """
+import os, signal, sys
+import numpy as np
+from studio.base.errors import StudioError
+from studio.render import helper
+from studio.render.renderer import default_renderer
+
+helper.allow_helper()
+renderer = default_renderer()
+renderer.warm_up(64)
+running = helper.helper(64, True)
+assert running is not None and running.alive
+os.kill(running.pid, signal.SIGKILL)
+try:
+    renderer.render(renderer._mesh.vertices, size=64)
+except StudioError as exc:
+    print("error:", exc)
+# then this process draws itself
+print("drawn:", renderer.render(renderer._mesh.vertices, size=64).color.shape)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "error: the render helper process stopped (killed by signal 9)"
+    assert lines[1] == "drawn: (64, 64, 3)"
