@@ -66,3 +66,25 @@ print("drawn:", renderer.render(renderer._mesh.vertices, size=64).color.shape)
     lines = proc.stdout.splitlines()
     assert lines[0] == "error: the render helper process stopped (killed by signal 9)"
     assert lines[1] == "drawn: (64, 64, 3)"
+
+
+def test_a_clip_drawn_by_the_helper_is_the_one_the_gl_thread_draws(tmp_path, random_sets):
+    from studio.animation.track import FapTrack
+    from studio.formats.fap_file import write_fap
+    from studio.formats.fdp_file import write_fdp_file
+
+    face = write_fdp_file(tmp_path / "anna.fdp.json", random_sets[2])
+    track = FapTrack.empty(4, 25.0)
+    track.values[:, 3] = [0, 200, 400, 600]  # the jaw opening
+    track.values[:, 12] = track.values[:, 13] = [0, 50, 100, 150]  # lip corners up
+    fap = write_fap(tmp_path / "clip.fap", track)
+    words = ["animate", str(face), "--fap", str(fap), "--size", "96"]
+    for antialias in ([], ["--antialias"]):  # the fast frame sequence, and the still renderer
+        tag = "a" if antialias else "f"
+        proc = subprocess.run([sys.executable, "-m", "studio.cli", "--verbose", *words, *antialias,
+                               "--out", str(tmp_path / f"h{tag}")], cwd=ROOT, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0 and "drawn by a helper process" in proc.stderr, proc.stderr[-2000:]
+        assert cli.main([*words, *antialias, "--out", str(tmp_path / f"t{tag}")]) == 0
+        helper, thread = _files(tmp_path / f"h{tag}"), _files(tmp_path / f"t{tag}")
+        assert len([n for n in helper if n.endswith(".png")]) == 4 and helper == thread
