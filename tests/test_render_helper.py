@@ -51,7 +51,7 @@ from studio.render.renderer import default_renderer
 helper.allow_helper()
 renderer = default_renderer()
 renderer.warm_up(64)
-running = helper.helper(64, True)
+running = helper.helper(64, True, False)
 assert running is not None and running.alive
 os.kill(running.pid, signal.SIGKILL)
 try:

@@ -22,6 +22,7 @@ never runs anything of the command's: it leaves with ``os._exit``.
 from __future__ import annotations
 
 import atexit
+import importlib
 import itertools
 import logging
 import os
@@ -38,6 +39,9 @@ import numpy as np
 from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
+
+#: What the helper draws with: a function returning a FaceRenderer of the generic face.
+RENDERER = "studio.render.renderer:default_renderer"
 
 _allowed = False
 _owner = 0  #: the process that allowed it
@@ -69,12 +73,11 @@ def start_helper(size: int, antialias: bool = True) -> None:
                 log.info("no render helper process (%s): rendering on a thread", exc)
 
 
-def helper(size: int, antialias: bool) -> "RenderHelper | None":
-    """The running helper, started (warming up a ``size`` context) if allowed and
-    not yet started; None where renders stay on this process's GL thread."""
+def helper(size: int, antialias: bool, has_context: bool) -> "RenderHelper | None":
+    """The running helper, started (warming up a ``size`` context) if allowed, not
+    yet started and this process ``has_context`` no GL context of its own; None
+    where renders stay on this process's GL thread."""
     global _helper
-    from .renderer import FaceRenderer
-
     if not _mine():
         return None
     with _lock:
@@ -82,7 +85,7 @@ def helper(size: int, antialias: bool) -> "RenderHelper | None":
             _helper = None  # it stopped (its failure was reported): this process draws from now on
             allow_helper(False)
             return None
-        if _helper is None and not FaceRenderer._offscreen and FaceRenderer._executor is None:
+        if _helper is None and not has_context:
             try:
                 _helper = RenderHelper(size, antialias)
             except OSError as exc:  # no fork (resource limits): the GL thread draws
@@ -237,9 +240,9 @@ def _serve(conn, size: int, antialias: bool) -> int:
     viewer = types.ModuleType("pyrender.viewer")
     viewer.Viewer = None
     sys.modules.setdefault("pyrender.viewer", viewer)
-    from .renderer import FaceRenderer, default_renderer
-
-    renderer = default_renderer()
+    # by name: the renderer module uses this one, so this one does not import it
+    module, name = RENDERER.split(":")
+    renderer = getattr(importlib.import_module(module), name)()
     try:
         renderer.warm_up(size, antialias)
     except Exception:  # noqa: BLE001 - the first render reports it

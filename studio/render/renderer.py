@@ -227,7 +227,7 @@ class FaceRenderer:
             return None
         from .helper import helper
 
-        return helper(size, antialias)
+        return helper(size, antialias, bool(self._offscreen) or self._executor is not None)
 
     def render(self, vertices: np.ndarray, view: str | View = "front", size: int = 512,
                skin_color: tuple[float, float, float] | None = None,
