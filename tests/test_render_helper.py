@@ -88,3 +88,32 @@ def test_a_clip_drawn_by_the_helper_is_the_one_the_gl_thread_draws(tmp_path, ran
         assert cli.main([*words, *antialias, "--out", str(tmp_path / f"t{tag}")]) == 0
         helper, thread = _files(tmp_path / f"h{tag}"), _files(tmp_path / f"t{tag}")
         assert len([n for n in helper if n.endswith(".png")]) == 4 and helper == thread
+
+
+def test_a_spawned_helper_draws_what_this_process_draws():
+    """The app's helper is a new interpreter, not a fork: the same pictures."""
+    code = """
+import sys
+import numpy as np
+from studio.render import helper
+from studio.render.renderer import default_renderer
+
+helper.allow_helper(spawn=True)
+helper.start_helper(96)
+renderer = default_renderer()
+v = renderer._mesh.vertices
+remote = helper.helper(96, True, False)
+assert remote is not None and remote._process is not None  # spawned
+drawn = [renderer.render(v, view, 96).color for view in ("front", "three_quarter")]
+with renderer.sequence("front", 96) as seq:
+    frame = seq.render(v)
+remote.stop()
+helper.allow_helper(False)
+local = [renderer.render(v, view, 96).color for view in ("front", "three_quarter")]
+with renderer.sequence("front", 96) as seq:
+    local_frame = seq.render(v)
+print(all(np.array_equal(a, b) for a, b in zip(drawn, local)), np.array_equal(frame, local_frame))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["True", "True"]

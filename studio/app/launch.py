@@ -12,6 +12,9 @@ from pathlib import Path
 from ..base.errors import StudioError
 
 MAIN = Path(__file__).with_name("main.py")
+#: The script argument that has the served app draw in a helper process
+#: (:mod:`studio.render.helper`; a test's in-process app draws on its GL thread).
+RENDER_HELPER = "--render-helper"
 #: How long the server may take to stop after SIGTERM before it is killed.
 STOP_TIMEOUT_S = 10.0
 
@@ -37,7 +40,8 @@ def app_command(port: int = 8501, host: str = "127.0.0.1", browser: bool = False
             "--server.fileWatcherType", "none",
             "--client.toolbarMode", "minimal",
             "--server.maxUploadSize", "40",  # MB: camera photos (FDP and landmark files are checked smaller)
-            "--global.developmentMode", "false"]
+            "--global.developmentMode", "false",
+            "--", RENDER_HELPER]
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec

@@ -2,10 +2,27 @@
 
 from __future__ import annotations
 
+import sys
+
 import streamlit as st
 
-from studio.app import state
-from studio.app.views import PAGES
+
+@st.cache_resource(show_spinner=False)
+def _render_helper() -> None:
+    """Once per server: its pictures are drawn by a helper process on the other
+    core, which imports the GL stack and makes its context while this one loads
+    the studio (``face-studio app`` asks for it: see studio/app/launch.py)."""
+    from studio.render.helper import allow_helper, start_helper
+
+    allow_helper(spawn=True)
+    start_helper(192)  # the Random page's thumbnails come first
+
+
+if "--render-helper" in sys.argv[1:]:
+    _render_helper()
+
+from studio.app import state  # noqa: E402 - after the helper started
+from studio.app.views import PAGES  # noqa: E402
 
 st.set_page_config(page_title="Face Studio", page_icon=":material/face:", layout="wide")
 

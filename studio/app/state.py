@@ -2,8 +2,9 @@
 process, the current face of each browser session, and cached results.
 
 Rendering always goes through the studio's renderer, which owns one worker
-thread (see ``studio/render/renderer.py``): Streamlit runs every session and
-rerun in a thread of its own, and an OpenGL context must stay on one thread.
+thread (see ``studio/render/renderer.py``), or, in the served app, its helper
+process (``studio/render/helper.py``): Streamlit runs every session and rerun
+in a thread of its own, and an OpenGL context must stay on one thread.
 That thread is the server's bottleneck when many sessions want new pictures at
 once; :data:`render_turns` lets sessions take turns at it (see
 :class:`RenderTurns`).

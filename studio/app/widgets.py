@@ -3,9 +3,7 @@ interactive 3D view) and the population chart of the identikit measures."""
 
 from __future__ import annotations
 
-import altair as alt
 import numpy as np
-import pandas as pd
 import streamlit as st
 
 from ..face import Face
@@ -32,7 +30,7 @@ def face_preview(face: Face, key: str, height: int = 520, views: tuple[str, ...]
         face_viewer(face, key=f"{key}_viewer", height=height)
 
 
-def population_chart(rows: list[dict]) -> alt.Chart:
+def population_chart(rows: list[dict]):
     """Each measure against the population: where the face lies in the range.
 
     Parameters
@@ -42,6 +40,10 @@ def population_chart(rows: list[dict]) -> alt.Chart:
         range), ``p5``, ``p25``, ``p50``, ``p75``, ``p95`` (positions of
         those percentiles), ``value`` (text), ``percentile``, ``set`` (bool).
     """
+    # (altair and pandas: a second's import, for the Identikit page's chart only)
+    import altair as alt
+    import pandas as pd
+
     data = pd.DataFrame(rows)
     data["source"] = np.where(data["set"], "set by you", "follows")
     order = list(data["label"])

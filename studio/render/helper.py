@@ -1,22 +1,25 @@
-"""Still pictures drawn by a helper process, on the machine's other core.
+"""Pictures drawn by a helper process, on the machine's other core.
 
-A one-shot command spends about a second importing the OpenGL stack
-(trimesh, PyOpenGL, pyrender) and making a GL context before its first
-picture, and the calibration, the exports and that import all hold
-Python's one interpreter lock: on a thread they take turns. A forked helper
-process does the import, makes the context and draws while the command
-works on: ``face-studio random --count 1`` took 3.5 s with the GL thread
-and 2.6 s with the helper (2 cores; ``benchmarks/bench_cold.py``).
+A command spends about a second importing the OpenGL stack (trimesh,
+PyOpenGL, pyrender) and making a GL context before its first picture, and
+the calibration, the exports and that import all hold Python's one
+interpreter lock: on a thread they take turns. A helper process does the
+import, makes the context and draws (stills and clip frames) while the
+command works on: ``face-studio random --count 1`` took 3.9 s with the GL
+thread and 3.1 s with the helper (2 cores, one run; ``benchmarks/bench_cold.py``).
 
-Only a front end that runs one command per process turns it on
-(:func:`allow_helper`; the CLI does); the app, a crowd worker and a library
-caller keep the GL thread. The helper is forked at the renderer's first
-:meth:`~.renderer.FaceRenderer.warm_up` or render, when this process has
-made no GL context of its own, from the state the command has then (the
-generic face loaded), and draws with an ordinary
-:class:`~.renderer.FaceRenderer` of its own: the same code, the same pixels.
-It stops when the command's process does (its end of the pipe closes), and
-never runs anything of the command's: it leaves with ``os._exit``.
+A front end turns it on (:func:`allow_helper`): the CLI for its one command
+(a fork, started as the command starts, :func:`start_helper`, or at the
+renderer's first warm-up or render if this process has no GL context yet),
+the served app for all its sessions (a new interpreter: forking a threaded
+server is not safe). Crowd workers, in-process test harnesses and library
+callers keep the GL thread. The helper draws with an ordinary
+:class:`~.renderer.FaceRenderer` of its own, so the pictures are the same
+bytes. It ends with its front end's process (its end of the pipe closes;
+the CLI also terminates it at exit), and a fork never runs anything of the
+command's: it leaves with ``os._exit``. If it dies, the next call raises a
+one-line :class:`~studio.base.errors.StudioError` and this process draws
+from then on.
 """
 
 from __future__ import annotations
@@ -27,11 +30,14 @@ import itertools
 import logging
 import os
 import signal
+import socket
+import subprocess
 import sys
 import threading
 import types
 from collections import deque
 from concurrent.futures import Future
+from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -44,17 +50,23 @@ log = logging.getLogger(__name__)
 RENDERER = "studio.render.renderer:default_renderer"
 
 _allowed = False
+_spawn = False
 _owner = 0  #: the process that allowed it
 _helper: "RenderHelper | None" = None
 _lock = threading.Lock()
 
 
-def allow_helper(allowed: bool = True) -> None:
-    """Let still renders of the generic face go to a helper process (a one-shot
-    front end's choice: see the module's notes). For this process only: a
-    process forked from it (a multiprocessing worker) draws itself."""
-    global _allowed, _owner
-    _allowed, _owner = bool(allowed), os.getpid()
+def allow_helper(allowed: bool = True, spawn: bool = False) -> None:
+    """Let renders of the generic face go to a helper process (a front end's
+    choice: see the module's notes). For this process only: a process forked
+    from it (a multiprocessing worker) draws itself.
+
+    ``spawn``: start the helper as a new interpreter rather than a fork of this
+    process (for a server with threads of its own, the app: forking a
+    threaded process is not safe).
+    """
+    global _allowed, _owner, _spawn
+    _allowed, _owner, _spawn = bool(allowed), os.getpid(), bool(spawn)
 
 
 def _mine() -> bool:
@@ -68,7 +80,7 @@ def start_helper(size: int, antialias: bool = True) -> None:
     with _lock:
         if _mine() and _helper is None and isinstance(size, int) and 16 <= size <= 4096:
             try:
-                _helper = RenderHelper(size, antialias)
+                _helper = RenderHelper(size, antialias, _spawn)
             except OSError as exc:
                 log.info("no render helper process (%s): rendering on a thread", exc)
 
@@ -87,7 +99,7 @@ def helper(size: int, antialias: bool, has_context: bool) -> "RenderHelper | Non
             return None
         if _helper is None and not has_context:
             try:
-                _helper = RenderHelper(size, antialias)
+                _helper = RenderHelper(size, antialias, _spawn)
             except OSError as exc:  # no fork (resource limits): the GL thread draws
                 log.info("no render helper process (%s): rendering on a thread", exc)
                 allow_helper(False)
@@ -102,22 +114,37 @@ class RenderHelper:
     is drawn) without either process blocking on a full pipe.
     """
 
-    def __init__(self, size: int, antialias: bool):
+    def __init__(self, size: int, antialias: bool, spawn: bool = False):
         import multiprocessing.connection as mpc
 
-        ours, theirs = mpc.Pipe(duplex=True)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:  # the helper: never returns into the command's code
-            code = 1
+        self._process = None
+        if spawn:
+            here, there = socket.socketpair()
+            package_root = str(Path(__file__).resolve().parents[2])  # the folder holding ``studio``
+            code = (f"import sys; sys.path.insert(0, {package_root!r}); from studio.render.helper import "
+                    f"_serve_spawned; _serve_spawned({there.fileno()}, {int(size)}, {bool(antialias)})")
             try:
-                ours.close()
-                code = _serve(theirs, size, antialias)
+                # its own session: a terminal's Ctrl+C is the server's; the server's exit (the
+                # socket's end) ends it
+                self._process = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                                                 pass_fds=(there.fileno(),), start_new_session=True)
             finally:
-                os._exit(code)
-        theirs.close()
-        log.info("still pictures are drawn by a helper process (pid %d)", pid)
+                there.close()
+            pid, ours = self._process.pid, mpc.Connection(here.detach())
+        else:
+            ours, theirs = mpc.Pipe(duplex=True)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:  # the helper: never returns into the command's code
+                code = 1
+                try:
+                    ours.close()
+                    code = _serve(theirs, size, antialias)
+                finally:
+                    os._exit(code)
+            theirs.close()
+        log.info("pictures are drawn by a helper process (pid %d)", pid)
         self.pid, self._conn, self.alive = pid, ours, True
         self._lock = threading.Lock()
         self._waiting: deque[Future] = deque()
@@ -220,6 +247,13 @@ def _vertices(vertices) -> np.ndarray:
     if v.ndim != 2 or v.shape[1] != 3 or not np.isfinite(v).all():
         raise StudioError("vertices must be a finite (V, 3) array")
     return v
+
+
+def _serve_spawned(fd: int, size: int, antialias: bool) -> None:
+    """A spawned helper's entry point: :func:`_serve` on the socket ``fd``."""
+    import multiprocessing.connection as mpc
+
+    sys.exit(_serve(mpc.Connection(fd), size, antialias))
 
 
 def _serve(conn, size: int, antialias: bool) -> int:
