@@ -72,9 +72,7 @@ def face_files(face: Face, formats=FACE_FORMATS, size: int = 512, name: str | No
     if "ply" in formats:
         files[f"{stem}.ply"] = ply_bytes(face.vertices, face.mesh, face.appearance)
     if "png" in formats:
-        buf = io.BytesIO()
-        face.panel(size).save(buf, format="PNG")
-        files[f"{stem}.png"] = buf.getvalue()
+        files[f"{stem}.png"] = _png(face.panel(size))
     return files
 
 
@@ -89,14 +87,30 @@ def write_face_files(face: Face, folder: str | Path, formats=FACE_FORMATS, size:
     """
     folder = Path(folder)
     formats = check_formats(formats, FACE_FORMATS)
-    if "png" in formats:  # the GL context is made while the other files are
+    names, pool, panel = [], None, None
+    if "png" in formats:  # the picture is drawn (on the GL thread or the render helper) while the other files are made
+        from concurrent.futures import ThreadPoolExecutor
+
         face.context.renderer.warm_up(size)
-    names = []
-    for kind in formats:  # one kind at a time: a face's files are not all in memory
-        for file_name, data in face_files(face, (kind,), size).items():
-            write_bytes_atomic(folder / file_name, data)
-            names.append(file_name)
+        face.vertices  # noqa: B018 - calibrated here, not on the drawing thread
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-panel")
+        panel = pool.submit(face.panel, size)
+    try:
+        for kind in formats:  # one kind at a time: a face's files are not all in memory
+            files = {f"{face.name}.png": _png(panel.result())} if kind == "png" else face_files(face, (kind,), size)
+            for file_name, data in files.items():
+                write_bytes_atomic(folder / file_name, data)
+                names.append(file_name)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
     return names
+
+
+def _png(image: Image.Image) -> bytes:
+    buf = io.BytesIO()
+    image.save(buf, format="PNG")
+    return buf.getvalue()
 
 
 def blendshape_glb(face: Face) -> tuple[bytes, list[str]]:

@@ -446,11 +446,13 @@ class _Worker:
             self._owner = os.getpid()
             self._warming = False
 
-    def close(self) -> None:
-        """Stop the worker (it starts again on the next photo)."""
+    def close(self, kill: bool = False) -> None:
+        """Stop the worker (it starts again on the next photo); ``kill``: at once,
+        without its interpreter's orderly exit (this process is ending: a tenth of a
+        second of MediaPipe's teardown nobody waits for)."""
         with self._lock:
             self._adopt()
-            self._stop()
+            self._stop(kill)
 
 
 def _exit_text(code: int | None) -> str:
@@ -518,7 +520,7 @@ def _serve(fd: int) -> None:
 
 
 _WORKER = _Worker()
-atexit.register(_WORKER.close)
+atexit.register(_WORKER.close, kill=True)
 
 
 def warm_up(backend: str = "mediapipe") -> None:

@@ -214,6 +214,25 @@ def _smooth(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return t * t * (3 - 2 * t)
 
 
+#: Texels a bake looks up on one thread; more are split in two halves looked up at once (numpy
+#: and scipy.ndimage release the interpreter lock: 1.6x on 2 cores; each texel is its own
+#: computation, so the texture is the same bytes).
+PARALLEL_TEXELS = 50_000
+
+
+def _in_halves(look, corners: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``look(corners, bary)``, its rows computed in two halves on two threads."""
+    n = len(bary)
+    if n < PARALLEL_TEXELS:
+        return look(corners, bary)
+    from concurrent.futures import ThreadPoolExecutor
+
+    halves = (slice(0, n // 2), slice(n // 2, n))
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="face-studio-bake") as pool:
+        (c0, w0), (c1, w1) = pool.map(lambda h: look(corners[h], bary[h]), halves)
+    return np.concatenate([c0, c1]), np.concatenate([w0, w1])
+
+
 def bake(mesh: GenericMesh, posed: np.ndarray, fit: PhotoFit, pixels: np.ndarray,
          size: int = PHOTO_TEXTURE_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The skin texture from a photo.
@@ -287,12 +306,12 @@ def bake(mesh: GenericMesh, posed: np.ndarray, fit: PhotoFit, pixels: np.ndarray
                                  for c in range(3)], axis=1)
         return colour, weight
 
-    direct, w_direct = look(r.corners, r.bary)
+    direct, w_direct = _in_halves(look, r.corners, r.bary)
     # the mirror side only where the photo does not see the texel fully
     mirrored = np.zeros_like(direct)
     w_mirror = np.zeros_like(w_direct)
     need = np.flatnonzero(w_direct < 0.999)
-    mirrored[need], w_mirror[need] = look(mirror_vertices(mesh)[r.corners[need]], r.bary[need])
+    mirrored[need], w_mirror[need] = _in_halves(look, mirror_vertices(mesh)[r.corners[need]], r.bary[need])
     good = w_direct > 0.9
     if good.sum() < 50:
         raise StudioError("the photo shows too little of the face to texture it")

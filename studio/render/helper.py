@@ -40,8 +40,6 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Iterable, Iterator
 
-import numpy as np
-
 from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
@@ -214,11 +212,11 @@ class RemoteSequence:
         self._remote, self.size = remote, size
         self._id = remote.call("sequence_open", arguments)
 
-    def render(self, vertices: np.ndarray) -> np.ndarray:
+    def render(self, vertices):
         """(size, size, 3) uint8 sRGB frame of (V, 3) vertices (mm)."""
         return self._remote.call("sequence_frame", self._id, _vertices(vertices))
 
-    def frames(self, vertices: Iterable[np.ndarray], ahead: int = 2) -> Iterator[np.ndarray]:
+    def frames(self, vertices: Iterable, ahead: int = 2) -> Iterator:
         """Frames of a stream of vertex arrays, in order; up to ``ahead`` are drawn
         while the caller makes the next vertices."""
         pending: deque[Future] = deque()
@@ -242,7 +240,9 @@ class RemoteSequence:
         self.close()
 
 
-def _vertices(vertices) -> np.ndarray:
+def _vertices(vertices):
+    import numpy as np  # (not at import: the CLI imports this module before it knows its command)
+
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or not np.isfinite(v).all():
         raise StudioError("vertices must be a finite (V, 3) array")
