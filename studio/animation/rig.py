@@ -398,7 +398,8 @@ class FaceRig:
         c = np.asarray(state.contractions, dtype=np.float64)
         if c.shape != (len(self.muscles),):
             raise StudioError(f"contractions must have {len(self.muscles)} values")
-        v = self.rest + self.muscle_displacement(c)
+        # (no muscle working, as in the joints' look-up tables: no product with the basis)
+        v = self.rest + self.muscle_displacement(c) if c.any() else self.rest.copy()
         # eyelids: turn about each eyeball's x axis; they follow the gaze
         lids = np.asarray(state.lid_close, dtype=np.float64)
         follow = self.scan.gaze_follow
