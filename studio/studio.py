@@ -245,7 +245,7 @@ class Studio:
         modules = [importlib.import_module(n, __package__) for n in (".photo.encode", ".photo.fit",
                                                                     ".photo.synthetic", ".generic.mesh")]
         key = artifact_key("photo-encoder", 1, [archive_path()], modules, [database_artifact_key()])
-        a = load_or_build(Artifact("photo-encoder", key, build, "the photo encoder (trained on the database)", 30.0))
+        a = load_or_build(Artifact("photo-encoder", key, build, "the photo encoder (trained on the database)", 11.0))
         return EigenEncoder(a["mean"], a["basis"], a["to_fdps"], a["to_identity"])
 
     def photo(self, photo, landmarks: np.ndarray | None = None, face: int | None = None,

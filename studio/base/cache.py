@@ -51,7 +51,7 @@ FORMAT = "face-studio-cache"
 FORMAT_VERSION = 1
 SUFFIX = ".npz"
 _META = "__meta__"
-#: Longest wait for another process building the same artifact, s (the slowest, the encoder, takes ~30 s).
+#: Longest wait for another process building the same artifact, s (the slowest, the encoder, takes ~11 s here; a slow machine under load many times that).
 LOCK_TIMEOUT_S = 600.0
 
 #: Called with a line for the user when an artifact is built (the CLI prints it).
