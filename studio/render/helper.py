@@ -146,25 +146,9 @@ class RenderHelper:
         self.pid, self._conn, self.alive = pid, ours, True
         self._lock = threading.Lock()
         self._waiting: deque[Future] = deque()
-        self._offered = False
         self._stopped: str | None = None
         threading.Thread(target=self._read, name="face-studio-render-helper", daemon=True).start()
         atexit.register(self.stop)
-
-    def offer_geometry(self, mesh, fdps) -> None:
-        """Hand the helper the generic face this process has loaded (once, before
-        anything else is asked: it then need not load it itself), without its
-        identity and expression modes, which drawing does not use."""
-        if self._offered:
-            return
-        import dataclasses
-
-        import numpy as np
-
-        self._offered = True
-        light = dataclasses.replace(mesh, identity_deltas=np.zeros((0, mesh.n_vertices, 3), np.float32),
-                                    expression_offsets_cm=None)
-        self.submit("geometry", light, fdps)
 
     def submit(self, method: str, *args) -> Future:
         """Ask the helper for ``method(*args)`` (see :func:`_serve`); its future result."""
@@ -275,9 +259,7 @@ def _serve_spawned(fd: int, size: int, antialias: bool) -> None:
 def _serve(conn, size: int, antialias: bool) -> int:
     """The helper's life: import, make the context, answer calls until the pipe closes.
 
-    Calls: ``("geometry", (mesh, fdps))`` (the generic face to draw, first if at
-    all; without it the helper loads its own), ``("render", args)``
-    (:meth:`.renderer.FaceRenderer.render`),
+    Calls: ``("render", args)`` (:meth:`.renderer.FaceRenderer.render`),
     ``("sequence_open", (args,))`` (:meth:`~.renderer.FaceRenderer.sequence`: an
     id), ``("sequence_frame", (id, vertices))`` (a frame) and
     ``("sequence_close", (id,))``.
@@ -293,22 +275,16 @@ def _serve(conn, size: int, antialias: bool) -> int:
     viewer.Viewer = None
     sys.modules.setdefault("pyrender.viewer", viewer)
     # by name: the renderer module uses this one, so this one does not import it
-    module = importlib.import_module(RENDERER.split(":")[0])
-    # the GL stack's import and the context, on the GL thread, while the command sends
-    # the generic face (or, if it does not, this process loads it)
-    module.FaceRenderer._worker().submit(module.FaceRenderer._renderer, int(size), int(size), bool(antialias))
-    made: list = []  # the renderer, once made
+    module, name = RENDERER.split(":")
+    renderer = getattr(importlib.import_module(module), name)()
+    try:
+        renderer.warm_up(size, antialias)
+    except Exception:  # noqa: BLE001 - the first render reports it
+        pass
     sequences: dict[int, object] = {}
     numbers = itertools.count()
 
     def answer(method: str, args: tuple):
-        if method == "geometry":
-            if not made:
-                made.append(module.FaceRenderer(*args))
-            return None
-        if not made:
-            made.append(getattr(module, RENDERER.split(":")[1])())
-        renderer = made[0]
         if method == "render":
             return renderer.render(*args)
         if method == "sequence_open":

@@ -227,10 +227,7 @@ class FaceRenderer:
             return None
         from .helper import helper
 
-        remote = helper(size, antialias, bool(self._offscreen) or self._executor is not None)
-        if remote is not None:
-            remote.offer_geometry(self._mesh, self._fdps)
-        return remote
+        return helper(size, antialias, bool(self._offscreen) or self._executor is not None)
 
     def render(self, vertices: np.ndarray, view: str | View = "front", size: int = 512,
                skin_color: tuple[float, float, float] | None = None,
@@ -385,17 +382,15 @@ class FaceRenderer:
 
         return _GLFrames(self._renderer(size, size, False), size, **setup)
 
-    @classmethod
-    def _renderer(cls, width: int, height: int, antialias: bool):
-        """The GL context for pictures of a size (made on first use; GL thread only)."""
+    def _renderer(self, width: int, height: int, antialias: bool):
         import pyrender
 
         _multisampling.install()
         key = (width, height, antialias)
-        if key not in cls._offscreen:
-            cls._offscreen[key] = pyrender.OffscreenRenderer(width, height)
+        if key not in self._offscreen:
+            self._offscreen[key] = pyrender.OffscreenRenderer(width, height)
         _multisampling.samples = 4 if antialias else 0  # read when its framebuffer is made
-        return cls._offscreen[key]
+        return self._offscreen[key]
 
     def _render_here(self, vertices, view, size, skin_color, iris_color, only, cut_above_y,
                      antialias=True, brow_thickness=1.0, colors=None) -> RenderResult:
