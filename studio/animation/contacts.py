@@ -19,6 +19,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ..generic.appearance import sphere_centre
+from .skin import edges_of
 
 #: How far from an eyeball's surface skin is checked (mm).
 EYE_SHELL_MM = 6.0
@@ -51,7 +52,7 @@ class Contacts:
         # inner lip contours (mesh-edge paths through the inner lip feature points)
         face = np.arange(*mesh.groups["face"])
         tris = mesh.triangles[np.isin(mesh.triangles, face).all(axis=1)]
-        e = np.unique(np.sort(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1), axis=0)
+        e = edges_of(tris)
         w = np.linalg.norm(rest[e[:, 0]] - rest[e[:, 1]], axis=1)
         n = mesh.n_vertices
         graph = sp.coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
