@@ -88,6 +88,26 @@ def test_a_cached_calibrator_calibrates_as_a_computed_one(folder, calibrator, ra
                 assert c.calibrate(target, **options).vertices.tobytes() == want.tobytes()
 
 
+def test_cached_scan_weights_are_the_measured_ones(folder):
+    import dataclasses
+
+    from studio.animation import rig
+
+    where, said = folder
+    measured = rig._measure_scan_weights()
+    rig.scan_weights.cache_clear()
+    try:
+        for _ in range(2):  # built and stored, then read
+            got = rig.scan_weights()
+            rig.scan_weights.cache_clear()
+            for f in dataclasses.fields(measured):
+                want, have = getattr(measured, f.name), getattr(got, f.name)
+                assert type(have) is type(want) and np.asarray(have).tobytes() == np.asarray(want).tobytes(), f.name
+        assert sum("jaw and eyelid weights" in s for s in said) == 1 and _artifact(where, "scan-weights")
+    finally:
+        rig.scan_weights.cache_clear()
+
+
 def _rewrite(path: Path, change) -> None:
     """Rewrite an artifact's zip with ``change(name, bytes) -> bytes`` applied to its members."""
     with zipfile.ZipFile(path) as z:

@@ -178,7 +178,31 @@ def _lid_weights(mesh: GenericMesh, fdps: FeaturePointSet, scan: np.ndarray, sid
 
 @lru_cache(maxsize=1)
 def scan_weights() -> ScanWeights:
-    """Measure the jaw and eyelid skinning from the ICT scans (once per process)."""
+    """The jaw and eyelid skinning measured from the ICT scans: once, then read from
+    the cache folder (the same arrays; :mod:`studio.base.cache`)."""
+    import dataclasses
+    import sys
+
+    from ..base.cache import Artifact, artifact_key, load_or_build
+    from ..base.paths import generic_face_dir
+    from ..generic import appearance
+    from ..calibration import rigid
+    from ..generic.mesh import archive_path
+
+    floats = ("jaw_angle", "upper_lid_angle", "lower_lid_angle", "pupil_gain")
+
+    def build() -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in dataclasses.asdict(_measure_scan_weights()).items()}
+
+    modules = [sys.modules[__name__], rigid, appearance, sys.modules[load_generic_mesh.__module__],
+               sys.modules[load_feature_points.__module__]]
+    key = artifact_key("scan-weights", 1, [archive_path(), generic_face_dir() / "feature_points.toml"], modules)
+    a = load_or_build(Artifact("scan-weights", key, build, "the rig's jaw and eyelid weights from the ICT scans"))
+    return ScanWeights(**{k: float(v) if k in floats else v for k, v in a.items()})
+
+
+def _measure_scan_weights() -> ScanWeights:
+    """Measure the jaw and eyelid skinning from the ICT scans."""
     mesh, fdps = load_generic_mesh(), load_feature_points()
     v = mesh.vertices
     names = list(mesh.expression_names)
