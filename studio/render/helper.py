@@ -95,7 +95,9 @@ def helper(size: int, antialias: bool, has_context: bool) -> "RenderHelper | Non
             _helper = None  # it stopped (its failure was reported): this process draws from now on
             allow_helper(False)
             return None
-        if _helper is None and not has_context:
+        # a fork only from a process of one thread (another thread may hold a lock the
+        # child would need); a threaded command draws on its GL thread instead
+        if _helper is None and not has_context and (_spawn or threading.active_count() == 1):
             try:
                 _helper = RenderHelper(size, antialias, _spawn)
             except OSError as exc:  # no fork (resource limits): the GL thread draws
