@@ -111,7 +111,7 @@ def glb_container(doc: dict, b: GLBBuilder) -> bytes:
 _PARTS: dict[int, tuple] = {}
 
 
-def _material_parts(mesh: GenericMesh) -> list[tuple[str, np.ndarray, np.ndarray]]:
+def material_parts(mesh: GenericMesh) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """Per ICT material with triangles: its name, its (vertex, uv) pairs (n, 2)
     and its triangles over them (m, 3). glTF vertices carry one uv, so vertices
     are split on uv seams. Topology only: computed once per mesh."""
@@ -162,7 +162,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     normals = vertex_normals(vertices, mesh.triangles, mesh.n_vertices).astype(np.float32)
     b = GLBBuilder()
     nodes, meshes, materials, extra = [], [], [], {}
-    for name, uniq, local in _material_parts(mesh):
+    for name, uniq, local in material_parts(mesh):
         style = styles.get(name)
         used = uniq[:, 0]
         alpha = style.alpha if style else 1.0

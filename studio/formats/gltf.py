@@ -18,7 +18,7 @@ import numpy as np
 
 from ..base.atomic import write_bytes_atomic
 from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
-from .glb import FLOAT, UINT, GLB_SCALE, GLBBuilder, glb_container
+from .glb import FLOAT, UINT, GLB_SCALE, GLBBuilder, glb_container, material_parts
 from .mesh_export import png_bytes
 from ..generic.appearance import load_materials, srgb_to_linear
 from ..animation.rig import RigState
@@ -123,16 +123,15 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
     colors = appearance_colors(mesh, appearance)
     origin = np.zeros(3) if origin is None else origin
     gl_materials, primitives, extra = [], [], {}
-    tris, tmat, uv_tris = mesh.triangles, mesh.triangle_material, mesh.triangle_uvs
+    tris, tmat = mesh.triangles, mesh.triangle_material
     for k, name in enumerate(mesh.materials):
         sel = tmat == k
         if not sel.any():
             continue
         style = styles.get(name)
         textured = texture is not None and name == TEXTURED_MATERIAL
-        if textured:  # a glTF vertex has one uv: split the vertices on uv seams
-            pairs = np.stack([tris[sel].ravel(), uv_tris[sel].ravel()], axis=1)
-            uniq, local = np.unique(pairs, axis=0, return_inverse=True)
+        if textured:  # a glTF vertex has one uv: the vertices split on uv seams, as the still GLB's
+            uniq, local = next((u, t) for n, u, t in material_parts(mesh) if n == name)
             used, uv_rows = uniq[:, 0], uniq[:, 1]
         else:
             used, local = np.unique(tris[sel], return_inverse=True)
