@@ -2,10 +2,11 @@
 
 The same seed must give the same files (README). A picture used to change by
 a grey level in 1 to 3 pixels from one process to another: pyrender bound the
-scene's lights in the order of a set of nodes, i.e. of their memory
-addresses, and the shader's sum over the lights rounds with that order. The
+scene's lights and drew the face's parts in the order of sets of nodes, i.e.
+of their memory addresses, and the shader's sum over the lights rounds with
+that order (the studio's own GL layer now draws in one fixed order). The
 commands are run twice here in fresh processes and their outputs compared
-byte for byte; the unit tests rebuild scenes and misalign the input arrays
+byte for byte; the unit tests re-upload meshes and misalign the input arrays
 in one process, where the addresses and alignments differ from call to call.
 """
 
@@ -137,24 +138,18 @@ def face_vertices(studio):
 
 
 @pytest.mark.slow
-def test_rebuilt_scenes_and_misaligned_vertices_render_the_same_pixels(mesh, fdps, face_vertices):
-    import pyrender
-
+def test_reuploaded_meshes_and_misaligned_vertices_render_the_same_pixels(mesh, fdps, face_vertices):
     renderer = FaceRenderer(mesh, fdps)
     reference = renderer.render(face_vertices, "front", 256).color
-    # live nodes of pyrender's size class: the next scene's nodes land at other
-    # addresses, so a set of them iterates in another order
-    keep = []
-    for k, offset in enumerate((8, 16, 24, 40, 56, 8)):
-        keep.append([pyrender.Node() for _ in range(k % 5 + 1)])
+    for offset in (8, 16, 24, 40, 56, 8):
         vertices = _misaligned(face_vertices, offset)
         assert vertices.ctypes.data % 16 == offset % 16
-        # a cut above the head keeps every triangle but builds a new scene
+        # a cut above the head keeps every triangle but uploads a new mesh
         again = renderer.render(vertices, "front", 256, cut_above_y=1e6).color
         assert np.array_equal(again, reference), f"offset {offset}: {(again != reference).any(axis=2).sum()} pixels"
-    # the cached scene, its buffers rewritten from misaligned vertices
+    # the uploaded mesh, its moving buffer rewritten from misaligned vertices
     assert np.array_equal(renderer.render(_misaligned(face_vertices, 24), "front", 256).color, reference)
-    # another renderer, whose scene cache starts empty
+    # another renderer, which uploads its own mesh
     assert np.array_equal(FaceRenderer(mesh, fdps).render(_misaligned(face_vertices, 40), "front", 256).color,
                           reference)
 

@@ -51,7 +51,7 @@ from studio.render.renderer import default_renderer
 helper.allow_helper()
 renderer = default_renderer()
 renderer.warm_up(64)
-running = helper.helper(64, True, False)
+running = helper.helper(64, 4, False)
 assert running is not None and running.alive
 os.kill(running.pid, signal.SIGKILL)
 try:
@@ -102,7 +102,7 @@ helper.allow_helper(spawn=True)
 helper.start_helper(96)
 renderer = default_renderer()
 v = renderer._mesh.vertices
-remote = helper.helper(96, True, False)
+remote = helper.helper(96, 4, False)
 assert remote is not None and remote._process is not None  # spawned
 drawn = [renderer.render(v, view, 96).color for view in ("front", "three_quarter")]
 with renderer.sequence("front", 96) as seq:

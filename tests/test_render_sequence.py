@@ -1,4 +1,4 @@
-"""Fast frame sequences: the same pixels as the still renderer, in order."""
+"""Fast frame sequences: the still renderer's draft pixels, to the byte, in order."""
 
 from __future__ import annotations
 
@@ -10,12 +10,6 @@ import pytest
 from studio.base.errors import StudioError
 from studio.render.renderer import default_renderer
 
-#: Grey levels a sequence frame may differ from the still (draft) render of
-#: the same vertices: the two shaders compute one model in different order.
-MAX_LEVEL_DIFFERENCE = 2
-#: Fraction of pixels allowed to differ at all.
-MAX_DIFFERENT_FRACTION = 1e-3
-
 
 @pytest.fixture(scope="module")
 def posed(studio):
@@ -24,9 +18,9 @@ def posed(studio):
     return face, [face.vertices, an.expression("joy", 50), an.viseme("A:"), an.expression("surprise", 63)]
 
 
-def _close(a, b):
-    d = np.abs(a.astype(int) - b.astype(int))
-    return d.max() <= MAX_LEVEL_DIFFERENCE and (d > 0).mean() <= MAX_DIFFERENT_FRACTION
+def _same(a, b):
+    """The same pixels: one GL server draws clip frames and stills."""
+    return a.shape == b.shape and np.array_equal(a, b)
 
 
 @pytest.mark.slow
@@ -39,7 +33,7 @@ def test_sequence_frames_match_the_still_renderer(posed, view, size):
     for v, frame in zip(poses, frames):
         still = face.render_vertices(v, view, size, antialias=False)
         assert frame.shape == (size, size, 3) and frame.dtype == np.uint8
-        assert _close(frame, still)
+        assert _same(frame, still)
     # the poses differ, so the frames do: nothing was drawn from a stale buffer
     assert np.abs(frames[0].astype(int) - frames[2].astype(int)).max() > 40
 
@@ -52,7 +46,7 @@ def test_sequence_with_vertex_colours(posed, mesh):
     with r.sequence("front", 96, colors=colors) as seq:
         frame = seq.render(poses[1])
     still = r.render(poses[1], "front", 96, colors=colors, antialias=False).color
-    assert _close(frame, still)
+    assert _same(frame, still)
     # the green skin shows
     assert frame[48, 48, 1] > frame[48, 48, 0]
 
@@ -90,9 +84,9 @@ def test_bad_sequence_arguments(kwargs, message):
 def test_bad_sequence_vertices(posed, mesh):
     face, poses = posed
     with face.frame_sequence("front", 64) as seq:
-        with pytest.raises(StudioError, match="vertices must be finite"):
+        with pytest.raises(StudioError, match="vertices must have shape"):
             seq.render(np.zeros((10, 3)))
         bad = poses[0].copy()
         bad[5, 1] = np.nan
-        with pytest.raises(StudioError, match="vertices must be finite"):
+        with pytest.raises(StudioError, match="vertices contain NaN"):
             seq.render(bad)

@@ -25,8 +25,6 @@ from then on.
 from __future__ import annotations
 
 import atexit
-import importlib
-import itertools
 import logging
 import os
 import signal
@@ -34,18 +32,13 @@ import socket
 import subprocess
 import sys
 import threading
-import types
 from collections import deque
 from concurrent.futures import Future
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from ..base.errors import StudioError
 
 log = logging.getLogger(__name__)
-
-#: What the helper draws with: a function returning a FaceRenderer of the generic face.
-RENDERER = "studio.render.renderer:default_renderer"
 
 _allowed = False
 _spawn = False
@@ -78,14 +71,14 @@ def start_helper(size: int, antialias: bool = True) -> None:
     with _lock:
         if _mine() and _helper is None and isinstance(size, int) and 16 <= size <= 4096:
             try:
-                _helper = RenderHelper(size, antialias, _spawn)
+                _helper = RenderHelper(size, 4 if antialias else 0, _spawn)
             except OSError as exc:
                 log.info("no render helper process (%s): rendering on a thread", exc)
 
 
-def helper(size: int, antialias: bool, has_context: bool) -> "RenderHelper | None":
-    """The running helper, started (warming up a ``size`` context) if allowed, not
-    yet started and this process ``has_context`` no GL context of its own; None
+def helper(size: int, samples: int, has_context: bool) -> "RenderHelper | None":
+    """The running helper, started (preparing a ``size``² framebuffer of ``samples``)
+    if allowed, not yet started and this process ``has_context`` no GL context of its own; None
     where renders stay on this process's GL thread."""
     global _helper
     if not _mine():
@@ -99,7 +92,7 @@ def helper(size: int, antialias: bool, has_context: bool) -> "RenderHelper | Non
         # child would need); a threaded command draws on its GL thread instead
         if _helper is None and not has_context and (_spawn or threading.active_count() == 1):
             try:
-                _helper = RenderHelper(size, antialias, _spawn)
+                _helper = RenderHelper(size, samples, _spawn)
             except OSError as exc:  # no fork (resource limits): the GL thread draws
                 log.info("no render helper process (%s): rendering on a thread", exc)
                 allow_helper(False)
@@ -114,7 +107,7 @@ class RenderHelper:
     is drawn) without either process blocking on a full pipe.
     """
 
-    def __init__(self, size: int, antialias: bool, spawn: bool = False):
+    def __init__(self, size: int, samples: int, spawn: bool = False):
         import multiprocessing.connection as mpc
 
         self._process = None
@@ -122,7 +115,7 @@ class RenderHelper:
             here, there = socket.socketpair()
             package_root = str(Path(__file__).resolve().parents[2])  # the folder holding ``studio``
             code = (f"import sys; sys.path.insert(0, {package_root!r}); from studio.render.helper import "
-                    f"_serve_spawned; _serve_spawned({there.fileno()}, {int(size)}, {bool(antialias)})")
+                    f"_serve_spawned; _serve_spawned({there.fileno()}, {int(size)}, {int(samples)})")
             try:
                 # its own session: a terminal's Ctrl+C is the server's; the server's exit (the
                 # socket's end) ends it
@@ -140,7 +133,7 @@ class RenderHelper:
                 code = 1
                 try:
                     ours.close()
-                    code = _serve(theirs, size, antialias)
+                    code = _serve(theirs, size, samples)
                 finally:
                     os._exit(code)
             theirs.close()
@@ -206,106 +199,38 @@ class RenderHelper:
             pass
 
 
-class RemoteSequence:
-    """A :class:`~.sequence.FrameSequence` whose frames the helper draws (the same
-    methods; made by :meth:`FaceRenderer.sequence <.renderer.FaceRenderer.sequence>`)."""
-
-    def __init__(self, remote: RenderHelper, size: int, arguments: tuple):
-        self._remote, self.size = remote, size
-        self._id = remote.call("sequence_open", arguments)
-
-    def render(self, vertices):
-        """(size, size, 3) uint8 sRGB frame of (V, 3) vertices (mm)."""
-        return self._remote.call("sequence_frame", self._id, _vertices(vertices))
-
-    def frames(self, vertices: Iterable, ahead: int = 2) -> Iterator:
-        """Frames of a stream of vertex arrays, in order; up to ``ahead`` are drawn
-        while the caller makes the next vertices."""
-        pending: deque[Future] = deque()
-        for v in vertices:
-            pending.append(self._remote.submit("sequence_frame", self._id, _vertices(v)))
-            if len(pending) > ahead:
-                yield pending.popleft().result()
-        while pending:
-            yield pending.popleft().result()
-
-    def close(self) -> None:
-        if self._id is not None:
-            ident, self._id = self._id, None
-            if self._remote.alive:
-                self._remote.call("sequence_close", ident)
-
-    def __enter__(self) -> "RemoteSequence":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _vertices(vertices):
-    import numpy as np  # (not at import: the CLI imports this module before it knows its command)
-
-    v = np.asarray(vertices, dtype=np.float64)
-    if v.ndim != 2 or v.shape[1] != 3 or not np.isfinite(v).all():
-        raise StudioError("vertices must be a finite (V, 3) array")
-    return v
-
-
-def _serve_spawned(fd: int, size: int, antialias: bool) -> None:
+def _serve_spawned(fd: int, size: int, samples: int) -> None:
     """A spawned helper's entry point: :func:`_serve` on the socket ``fd``."""
     import multiprocessing.connection as mpc
 
-    sys.exit(_serve(mpc.Connection(fd), size, antialias))
+    sys.exit(_serve(mpc.Connection(fd), size, samples))
 
 
-def _serve(conn, size: int, antialias: bool) -> int:
-    """The helper's life: import, make the context, answer calls until the pipe closes.
+def _serve(conn, size: int, samples: int) -> int:
+    """The helper's life: make the context, answer calls until the pipe closes.
 
-    Calls: ``("render", args)`` (:meth:`.renderer.FaceRenderer.render`),
-    ``("sequence_open", (args,))`` (:meth:`~.renderer.FaceRenderer.sequence`: an
-    id), ``("sequence_frame", (id, vertices))`` (a frame) and
-    ``("sequence_close", (id,))``.
+    The calls are those of :meth:`.gl.Server.call`, answered in order:
+    ``("ok", value)`` or ``("error", StudioError)``.
     """
     global _lock
     _lock = threading.Lock()  # (forked while the command held it)
     allow_helper(False)  # this process draws itself
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl+C is the command's to handle; its exit ends this
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    # pyrender's package imports its window viewer (pyglet, a seventh of its import
-    # time); this process only draws offscreen, so it gets a stand-in
-    viewer = types.ModuleType("pyrender.viewer")
-    viewer.Viewer = None
-    sys.modules.setdefault("pyrender.viewer", viewer)
-    # by name: the renderer module uses this one, so this one does not import it
-    module, name = RENDERER.split(":")
-    renderer = getattr(importlib.import_module(module), name)()
+    from . import gl  # numpy and PyOpenGL only: the command's own modules are not needed here
+
+    server = gl.Server()
     try:
-        renderer.warm_up(size, antialias)
-    except Exception:  # noqa: BLE001 - the first render reports it
+        server.prepare(size, samples)
+    except Exception:  # noqa: BLE001 - the first draw reports it
         pass
-    sequences: dict[int, object] = {}
-    numbers = itertools.count()
-
-    def answer(method: str, args: tuple):
-        if method == "render":
-            return renderer.render(*args)
-        if method == "sequence_open":
-            number = next(numbers)
-            sequences[number] = renderer.sequence(*args[0])
-            return number
-        if method == "sequence_frame":
-            return sequences[args[0]].render(args[1])
-        if method == "sequence_close":
-            return sequences.pop(args[0]).close()
-        raise StudioError(f"the render helper has no call {method!r}")
-
     while True:
         try:
             method, args = conn.recv()
         except (EOFError, OSError):
             return 0
         try:
-            reply = ("ok", answer(method, args))
+            reply = ("ok", server.call(method, args))
         except Exception as exc:  # noqa: BLE001 - sent back, raised there
             reply = ("error", exc if isinstance(exc, StudioError) else StudioError(f"{type(exc).__name__}: {exc}"))
         try:

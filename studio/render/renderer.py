@@ -1,17 +1,22 @@
-"""Offscreen rendering of faces with pyrender.
+"""Offscreen rendering of faces: the camera, the looks, and where the GL runs.
 
-OpenGL contexts stay bound to the thread that made them (pyrender cannot
-release them on EGL/OSMesa; see ../shared/FACTS.md), while Streamlit and other
-callers use many threads. So every GL call runs on one worker thread owned by
-this module, and :func:`render_face` may be called from any thread.
+This module turns a face (vertices, a look, a view) into the arrays the GL
+layer draws (:mod:`.gl`): the visible triangles with their materials, the
+vertex colours, the camera and lights. The drawing itself happens on one GL
+thread of this process (a context stays bound to the thread that made it on
+EGL and OSMesa; see ../shared/FACTS.md), or in a render helper process
+(:mod:`.helper`) where a front end allows one. Both run the same
+:class:`.gl.Server`, so the pictures are the same bytes; any thread may call
+:func:`render_face`.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
-import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from collections import OrderedDict
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -24,14 +29,9 @@ from ..generic.feature_points import FeaturePointSet, load_feature_points
 from ..generic.mesh import GenericMesh, load_generic_mesh
 from ..generic.appearance import MaterialStyle, linear_to_srgb, load_materials, srgb_to_linear
 from ..generic.painting import vertex_colors
-from .sequence import perspective
+from . import gl
 
 log = logging.getLogger(__name__)
-
-# Must be set before PyOpenGL is first imported (FACTS.md); a user's own
-# choice (e.g. osmesa) wins.
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-os.environ.setdefault("PYGLET_HEADLESS", "true")
 
 #: Smallest side the renderer draws (library callers: thumbnails, tests); users get 64 and up.
 MIN_RENDER_SIZE = 16
@@ -183,51 +183,68 @@ class _Geometry:
         return cache[key]
 
 
+class _LocalGL:
+    """This process's GL thread and its :class:`.gl.Server` (one per process)."""
+
+    _lock = threading.Lock()
+    _instance: "_LocalGL | None" = None
+
+    def __init__(self):
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-gl")
+        self._server = gl.Server()
+
+    @classmethod
+    def get(cls) -> "_LocalGL":
+        with cls._lock:
+            if cls._instance is None:
+                cls._instance = cls()
+            return cls._instance
+
+    @classmethod
+    def running(cls) -> bool:
+        return cls._instance is not None
+
+    def submit(self, method: str, *args) -> Future:
+        return self._executor.submit(self._server.call, method, args)
+
+
+#: Mesh ids, unique in this process (a helper serves every renderer of it).
+_mesh_ids = itertools.count(1)
+
+
 class FaceRenderer:
     """Renders generic-topology meshes; every call may come from any thread."""
 
-    _lock = threading.Lock()
-    _executor: ThreadPoolExecutor | None = None
-    # Offscreen renderers (GL contexts) by (width, height, antialias), shared by
-    # every FaceRenderer and never freed: pyrender's EGL clean-up terminates
-    # the process-wide EGL display, so one renderer garbage-collected (e.g.
-    # with a Studio dropped by a Streamlit cache) broke every other context.
-    _offscreen: dict[tuple[int, int, bool], object] = {}
+    #: Looks kept uploaded per renderer (an app session trying many: bounded GL memory).
+    KEPT_LOOKS = 16
 
     def __init__(self, mesh: GenericMesh | None = None, fdps: FeaturePointSet | None = None):
         self._mesh = mesh or load_generic_mesh()
         self._fdps = fdps or load_feature_points()
-        self._scenes: dict[tuple, tuple] = {}
+        self._lock = threading.Lock()
+        # (look, only) -> (backend, mesh id, gather): uploaded vertex buffers
+        self._uploaded: OrderedDict[tuple, tuple] = OrderedDict()
 
     @cached_property
     def _geometry(self) -> _Geometry:
         return _Geometry(self._mesh, self._fdps)
 
-    @classmethod
-    def _worker(cls) -> ThreadPoolExecutor:
-        with cls._lock:
-            if cls._executor is None:
-                cls._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-gl")
-            return cls._executor
-
-    def warm_up(self, size: int = 512, antialias: bool = True) -> None:
-        """Start making the GL context for ``size`` pictures on the GL thread and
-        return at once (about 0.85 s on Mesa: it overlaps with the caller's work,
-        e.g. the calibration, and the first :meth:`render` finds it made).
-        A failure is left to that first render, which reports it."""
-        check_size(size, minimum=MIN_RENDER_SIZE)
-        if self._helper(int(size), bool(antialias)) is not None:
-            return  # the helper process makes its context as it starts
-        self._worker().submit(self._renderer, int(size), int(size), bool(antialias))
-
-    def _helper(self, size: int, antialias: bool):
-        """The helper process that draws this renderer's stills, or None
-        (:mod:`.helper`: a one-shot command's, for the generic face only)."""
-        if self._mesh is not load_generic_mesh() or self._fdps is not load_feature_points():
-            return None
+    def _backend(self, size: int, samples: int):
+        """Where this draw runs: the helper process (if a front end allowed one)
+        or this process's GL thread."""
         from .helper import helper
 
-        return helper(size, antialias, bool(self._offscreen) or self._executor is not None)
+        remote = helper(size, samples, _LocalGL.running())
+        return remote if remote is not None else _LocalGL.get()
+
+    def warm_up(self, size: int = 512, antialias: bool = True) -> None:
+        """Start making the GL context and a ``size``² framebuffer and return at
+        once: it overlaps with the caller's work (e.g. the calibration), and the
+        first :meth:`render` finds them made. A failure is left to that first
+        render, which reports it."""
+        check_size(size, minimum=MIN_RENDER_SIZE)
+        samples = gl.SAMPLES if antialias else 0
+        self._backend(int(size), samples).submit("prepare", int(size), samples)
 
     def render(self, vertices: np.ndarray, view: str | View = "front", size: int = 512,
                skin_color: tuple[float, float, float] | None = None,
@@ -269,19 +286,24 @@ class FaceRenderer:
         """
         view = self._view(view)
         check_size(size, minimum=MIN_RENDER_SIZE)
-        vertices = np.asarray(vertices, dtype=np.float64)
-        if vertices.shape != (self._mesh.n_vertices, 3):
-            raise StudioError(f"vertices must have shape ({self._mesh.n_vertices}, 3)")
-        if not np.isfinite(vertices).all():
-            raise StudioError("vertices contain NaN or infinite values")
+        vertices = self._vertices(vertices)
         colors = self._check_look(brow_thickness, colors)
-        remote = self._helper(int(size), bool(antialias))
-        if remote is not None:
-            return remote.call("render", vertices, view, int(size), skin_color, iris_color, only, cut_above_y,
-                               bool(antialias), float(brow_thickness), colors)
-        job = self._worker().submit(self._render_here, vertices, view, int(size), skin_color, iris_color, only,
-                                    cut_above_y, bool(antialias), float(brow_thickness), colors)
-        return job.result()
+        if only is not None:
+            only = frozenset(only)
+        if cut_above_y is not None and not np.isfinite(cut_above_y):
+            raise StudioError("cut_above_y must be a finite height (mm)")
+        samples = gl.SAMPLES if antialias else 0
+        camera, pose, yfov = _camera(view)
+        look = (skin_color, iris_color, float(brow_thickness), colors)
+        backend = self._backend(int(size), samples)
+        with self._lock:  # the upload, the draw and any free go to the backend in this order
+            ident, gather, fresh = self._mesh_for(backend, look, only, vertices if cut_above_y is not None else None,
+                                                  cut_above_y)
+            job = backend.submit("draw", ident, self._moving(vertices, gather), camera, int(size), samples, True)
+            if fresh:
+                backend.submit("free", ident)
+        color, depth = job.result()
+        return RenderResult(color=color, depth=depth, camera_pose=pose, yfov=yfov)
 
     def surface(self, vertices: np.ndarray, skin_color=None, iris_color=None,
                 brow_thickness: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -304,9 +326,7 @@ class FaceRenderer:
         colors : (V, 3) uint8
             Painted sRGB vertex colours.
         """
-        vertices = np.asarray(vertices, dtype=np.float64)
-        if vertices.shape != (self._mesh.n_vertices, 3) or not np.isfinite(vertices).all():
-            raise StudioError(f"vertices must be finite with shape ({self._mesh.n_vertices}, 3)")
+        vertices = self._vertices(vertices)
         g = self._geometry
         linear = g.colors(skin_color, iris_color, brow_thickness)[:, :3]
         colors = np.rint(linear_to_srgb(linear) * 255).astype(np.uint8)
@@ -317,7 +337,7 @@ class FaceRenderer:
                  iris_color: tuple[float, float, float] | None = None,
                  brow_thickness: float = 1.0, colors: np.ndarray | None = None):
         """A :class:`~studio.render.sequence.FrameSequence`: many frames of this
-        mesh from one camera, fast (one draw a frame, no multisampling).
+        mesh from one camera, fast (one draw a frame, no multisampling, no depth).
 
         The arguments are as for :meth:`render`; use the result as a context
         manager and call its ``render(vertices)`` or ``frames(iterable)``.
@@ -327,36 +347,79 @@ class FaceRenderer:
         view = self._view(view)
         check_size(size, minimum=MIN_RENDER_SIZE)
         colors = self._check_look(brow_thickness, colors)
-        remote = self._helper(int(size), False)
-        if remote is not None:
-            from .helper import RemoteSequence
+        backend = self._backend(int(size), 0)
+        ident, gather, static, indices = next(_mesh_ids), *self._arrays((skin_color, iris_color,
+                                                                         float(brow_thickness), colors), None)
+        backend.submit("upload", ident, indices, static).result()
+        return FrameSequence(self, backend, ident, gather, _camera(view)[0], int(size))
 
-            return RemoteSequence(remote, int(size), (view, int(size), skin_color, iris_color, brow_thickness, colors))
+    # --- arrays for the GL layer ---------------------------------------------
+    def _vertices(self, vertices) -> np.ndarray:
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != (self._mesh.n_vertices, 3):
+            raise StudioError(f"vertices must have shape ({self._mesh.n_vertices}, 3)")
+        if not np.isfinite(vertices).all():
+            raise StudioError("vertices contain NaN or infinite values")
+        return vertices
+
+    def _moving(self, vertices: np.ndarray, gather: np.ndarray) -> np.ndarray:
+        """(n, 6) float32 positions and normals of the drawn vertices."""
+        normals = self._geometry.vertex_normals(vertices)
+        return np.ascontiguousarray(np.hstack([vertices[gather], normals[gather]]), dtype=np.float32)
+
+    def _arrays(self, look: tuple, only: frozenset | None, vertices=None, cut_above_y=None):
+        """The drawn vertices of a look: gather (n,) into the mesh's vertices,
+        static (n, 6) float32 (linear RGBA, roughness, metallic), indices (T·3,)
+        uint32. The materials end to end in the material file's order (a
+        vertex shared by two appears once for each): the draw order is fixed,
+        so the pixels are."""
+        skin_color, iris_color, brow_thickness, colors = look
         g = self._geometry
         if colors is None:
             rgba = g.colors(skin_color, iris_color, brow_thickness)
         else:
             rgba = np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32)
-        # the primitives of the still renderer, end to end: a vertex shared by
-        # two materials appears once for each
         gather, indices, static, start = [], [], [], 0
         for style, used, local in g.styles:
+            if only is not None and style.name not in only:
+                continue
+            if cut_above_y is not None:
+                local = local[(vertices[used][local][:, :, 1] <= cut_above_y).all(axis=1)]
             gather.append(used)
-            indices.append(local + start)
-            surface = np.tile([style.roughness, style.metallic], (len(used), 1))
+            indices.append(local.ravel() + start)
+            surface = np.tile(np.array([style.roughness, style.metallic], dtype=np.float32), (len(used), 1))
             static.append(np.hstack([rgba[used], surface]))
             start += len(used)
-        pose = camera_pose(view)
-        yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
-        projection = perspective(yfov, DISTANCE * 0.5, DISTANCE * 1.6)
-        setup = dict(
-            n_vertices=start, indices=np.ascontiguousarray(np.concatenate(indices), dtype=np.uint32),
-            static=np.ascontiguousarray(np.concatenate(static), dtype=np.float32),
-            view_projection=projection @ np.linalg.inv(pose), camera=pose[:3, 3],
-            lights=np.array([_light_pose(pose, np.array(d))[:3, 2] for d, _ in LIGHTS]),  # unit
-            radiance=np.array([[i, i, i] for _, i in LIGHTS], dtype=np.float64),
-            ambient=np.array(AMBIENT), background=BACKGROUND)
-        return FrameSequence(self, g, int(size), np.concatenate(gather), setup)
+        if not gather:
+            return (np.zeros(0, dtype=np.int64), np.zeros((0, 6), dtype=np.float32), np.zeros(0, dtype=np.uint32))
+        return (np.concatenate(gather), np.ascontiguousarray(np.concatenate(static), dtype=np.float32),
+                np.ascontiguousarray(np.concatenate(indices), dtype=np.uint32))
+
+    def _mesh_for(self, backend, look: tuple, only, vertices, cut_above_y) -> tuple[int, np.ndarray, bool]:
+        """The id and gather of the uploaded mesh of a look (uploading it if new),
+        and whether it is a one-off to free after its draw (a cut). Under the lock."""
+        if cut_above_y is not None:
+            ident, (gather, static, indices) = next(_mesh_ids), self._arrays(look, only, vertices, cut_above_y)
+            backend.submit("upload", ident, indices, static)
+            return ident, gather, True
+        skin_color, iris_color, brow_thickness, colors = look
+        key = (None if skin_color is None else tuple(float(c) for c in skin_color),
+               None if iris_color is None else tuple(float(c) for c in iris_color), brow_thickness,
+               None if colors is None else hash(colors.tobytes()), only)
+        entry = self._uploaded.get(key)
+        if entry is not None and entry[0] is backend:
+            self._uploaded.move_to_end(key)
+            return entry[1], entry[2], False
+        for old, (where, ident, _) in list(self._uploaded.items()):
+            if where is not backend:  # a helper that stopped: its meshes went with it
+                del self._uploaded[old]
+        if len(self._uploaded) >= self.KEPT_LOOKS:
+            _, (_, ident, _) = self._uploaded.popitem(last=False)
+            backend.submit("free", ident)
+        ident, (gather, static, indices) = next(_mesh_ids), self._arrays(look, only)
+        backend.submit("upload", ident, indices, static)
+        self._uploaded[key] = (backend, ident, gather)
+        return ident, gather, False
 
     def _view(self, view: str | View) -> View:
         if isinstance(view, str):
@@ -376,198 +439,17 @@ class FaceRenderer:
             raise StudioError(f"colors must be finite with shape ({self._mesh.n_vertices}, 3)")
         return colors
 
-    # --- worker thread only -------------------------------------------------
-    def _sequence_here(self, size: int, setup: dict):
-        from .sequence import _GLFrames
 
-        return _GLFrames(self._renderer(size, size, False), size, **setup)
-
-    def _renderer(self, width: int, height: int, antialias: bool):
-        import pyrender
-
-        _multisampling.install()
-        key = (width, height, antialias)
-        if key not in self._offscreen:
-            self._offscreen[key] = pyrender.OffscreenRenderer(width, height)
-        _multisampling.samples = 4 if antialias else 0  # read when its framebuffer is made
-        return self._offscreen[key]
-
-    def _render_here(self, vertices, view, size, skin_color, iris_color, only, cut_above_y,
-                     antialias=True, brow_thickness=1.0, colors=None) -> RenderResult:
-        geo = self._geometry
-        normals = geo.vertex_normals(vertices)
-        renderer = self._renderer(size, size, antialias)
-        if cut_above_y is None:
-            # Animation path: one scene per look, size and renderer (GL objects
-            # belong to one context), its vertex buffers rewritten in place.
-            key = (size, None if skin_color is None else tuple(skin_color),
-                   None if iris_color is None else tuple(iris_color), only, antialias, brow_thickness,
-                   None if colors is None else hash(colors.tobytes()))
-            if key not in self._scenes:
-                if len(self._scenes) > 16:  # many looks tried in one session: free the GL buffers
-                    self._release_scenes()
-                self._scenes[key] = self._build_scene(vertices, normals, skin_color, iris_color, only, None,
-                                                      brow_thickness, colors)
-            staged = self._scenes[key]
-            renderer._platform.make_current()
-            self._upload(staged, vertices, normals)
-        else:
-            staged = self._build_scene(vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness,
-                                       colors)
-        scene, prims, camera, lights = staged
-        pose = camera_pose(view)
-        scene.set_pose(camera, pose)
-        for node, direction in lights:
-            scene.set_pose(node, _light_pose(pose, direction))
-        color, depth = renderer.render(scene)
-        return RenderResult(color=np.ascontiguousarray(color[:, :, :3]), depth=depth,
-                            camera_pose=pose, yfov=camera.camera.yfov)
-
-    def _build_scene(self, vertices, normals, skin_color, iris_color, only, cut_above_y, brow_thickness=1.0,
-                     colors=None):
-        import pyrender
-
-        geo = self._geometry
-        rgba = (geo.colors(skin_color, iris_color, brow_thickness) if colors is None
-                else np.c_[srgb_to_linear(colors), np.ones(len(colors))].astype(np.float32))
-        scene = _ordered_scene_class()(bg_color=[*BACKGROUND, 1.0], ambient_light=list(AMBIENT))
-        prims = []
-        for order, (style, used, local) in enumerate(geo.styles):
-            if only is not None and style.name not in only:
-                continue
-            if cut_above_y is not None:
-                local = local[(vertices[used][local][:, :, 1] <= cut_above_y).all(axis=1)]
-                if not len(local):
-                    continue
-            # the colour is all in the vertex colours (materials, eyes, brows, mouth)
-            material = pyrender.MetallicRoughnessMaterial(
-                baseColorFactor=[1.0, 1.0, 1.0, 1.0],
-                metallicFactor=float(style.metallic),
-                roughnessFactor=float(style.roughness),
-            )
-            vcol = rgba[used]
-            prim = pyrender.Primitive(
-                positions=vertices[used].astype(np.float32),
-                normals=normals[used].astype(np.float32),
-                indices=local,
-                color_0=vcol,
-                material=material,
-            )
-            scene.add(pyrender.Mesh([prim]), name=f"{order:03d} {style.name}")
-            prims.append((prim, used, vcol))
-        yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
-        camera = scene.add(pyrender.PerspectiveCamera(yfov=yfov, znear=DISTANCE * 0.5, zfar=DISTANCE * 1.6))
-        lights = []
-        for k, (direction, intensity) in enumerate(LIGHTS):
-            # named in LIGHTS' order: the scene binds them by name (see _ordered_scene_class)
-            node = scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity), name=f"{k:03d} light")
-            lights.append((node, np.array(direction)))
-        return scene, prims, camera, lights
-
-    def _release_scenes(self) -> None:
-        """Free the GL buffers of the cached animation scenes (worker thread)."""
-        for _, prims, _, _ in self._scenes.values():
-            for prim, _, _ in prims:
-                if prim._in_context():
-                    prim._remove_from_context()
-        self._scenes.clear()
-
-    def _upload(self, staged, vertices, normals) -> None:
-        """Rewrite the vertex buffers of a built scene (pyrender keeps them on the GPU
-        once drawn; setting ``positions`` alone would not re-upload)."""
-        from OpenGL import GL
-
-        _, prims, _, _ = staged
-        for prim, used, vcol in prims:
-            prim.positions = vertices[used].astype(np.float32)
-            prim.normals = normals[used].astype(np.float32)
-            if not prim._in_context():
-                continue  # first draw uploads everything
-            parts = [prim.positions, prim.normals] + ([vcol] if vcol is not None else [])
-            data = np.ascontiguousarray(np.hstack(parts).astype(np.float32).ravel())
-            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, prim._buffers[0])
-            GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
-            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
-
-
-def _ordered_scene_class():
-    """A pyrender Scene that draws its meshes and binds its lights in the
-    order they were added.
-
-    pyrender keeps mesh nodes in a set and sorts opaque ones by their pose,
-    which ties for the face's parts, so they were drawn in an order set by
-    memory addresses. Where two parts meet at equal depth the first drawn
-    wins, so a pixel could change by a grey level from one process to
-    another: a crowd made on two workers was not byte-identical to one made
-    on one. Mesh nodes are named ``NNN material`` and drawn by name.
-
-    Its light nodes are a set too, iterated in the order of the nodes'
-    addresses, and that order is the order of the shader's uniform array
-    ``directional_lights[i]`` and so of its float32 sum over the lights.
-    Float addition is not associative: with the four lights bound in another
-    order, 1 to 3 pixels of a 256² or 512² face came out a grey level apart,
-    so the same seed gave different PNGs in two processes. Light nodes are
-    named ``NNN light`` and bound by name.
-    """
-    global _OrderedScene
-    if _OrderedScene is None:
-        import pyrender
-
-        class OrderedScene(pyrender.Scene):
-            @property
-            def mesh_nodes(self):
-                return sorted(self._mesh_nodes, key=lambda n: n.name or "")
-
-            @property
-            def light_nodes(self):
-                # pyrender only iterates this (binding uniforms, shadow passes)
-                return sorted(super().light_nodes, key=lambda n: n.name or "")
-
-        _OrderedScene = OrderedScene
-    return _OrderedScene
-
-
-_OrderedScene = None
-
-
-class _Multisampling:
-    """pyrender makes every offscreen framebuffer with 4 samples; this wraps the
-    one GL call it uses so the studio chooses the count (0 = none) per renderer.
-    Only the GL worker thread renders, so one attribute suffices."""
-
-    def __init__(self):
-        self.samples = 4
-        self._installed = False
-
-    def install(self) -> None:
-        if self._installed:
-            return
-        import pyrender.renderer as pyrender_renderer
-
-        original = pyrender_renderer.glRenderbufferStorageMultisample
-
-        def storage(target, _samples, internal_format, width, height):
-            return original(target, self.samples, internal_format, width, height)
-
-        pyrender_renderer.glRenderbufferStorageMultisample = storage
-        self._installed = True
-
-
-_multisampling = _Multisampling()
-
-
-def _light_pose(camera: np.ndarray, towards_light_cam: np.ndarray) -> np.ndarray:
-    """Pose of a directional light shining from a camera-frame direction."""
-    d = camera[:3, :3] @ (towards_light_cam / np.linalg.norm(towards_light_cam))
-    z = d  # pyrender lights shine along their -z
-    x = np.cross([0.0, 1.0, 0.0], z)
-    if np.linalg.norm(x) < 1e-6:
-        x = np.array([1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    pose = np.eye(4)
-    pose[:3, :3] = np.stack([x, y, z], axis=1)
-    return pose
+def _camera(view: View) -> tuple[gl.Camera, np.ndarray, float]:
+    """The GL camera of a view, its (4, 4) camera-to-world pose and vertical field of view."""
+    pose = camera_pose(view)
+    yfov = 2.0 * np.arctan(0.5 * FRAME_HEIGHT / DISTANCE)
+    near, far = DISTANCE * 0.5, DISTANCE * 1.6
+    towards = np.array([pose[:3, :3] @ (np.array(d) / np.linalg.norm(d)) for d, _ in LIGHTS])
+    camera = gl.Camera(view_projection=gl.perspective(yfov, near, far) @ np.linalg.inv(pose), eye=pose[:3, 3],
+                       towards_light=towards, radiance=np.array([[i, i, i] for _, i in LIGHTS], dtype=np.float64),
+                       ambient=np.array(AMBIENT), background=BACKGROUND, near=near, far=far)
+    return camera, pose, yfov
 
 
 _default: FaceRenderer | None = None
