@@ -286,6 +286,10 @@ class Studio:
 
         if profile is None and profile_landmarks is not None:
             raise StudioError("profile landmarks given without a profile photo")
+        if texture:
+            from .photo.texture import prefetch
+
+            prefetch(self.mesh)  # loads while the landmarks are found and fitted
         model, encoder = self.landmark_model, self.photo_encoder
         with one_blas_thread():  # small solves: a second BLAS thread only costs (studio/base/threads.py)
             result = fit_photo(model, self.feature_points, photo, landmarks, landmarks_source, face,

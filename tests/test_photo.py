@@ -334,3 +334,31 @@ def test_hair_over_the_forehead_is_not_baked(studio):
     np.testing.assert_array_equal(kept[cheeks], region[cheeks])  # below the brows: untouched
     # the bare forehead (the render's own skin) is kept
     assert np.array_equal(_forehead_skin(r.color, lm, region) > 0.9, region > 0.9)
+
+
+def test_the_face_region_is_the_whole_photos_distance_transform():
+    """The region's distances are computed in the outline's box only: the same
+    values as the whole photo's transform, faces off the photo's edges included."""
+    from PIL import ImageDraw
+    from scipy.ndimage import distance_transform_edt
+
+    from studio.photo.texture import _face_region
+
+    rng = np.random.default_rng(11)
+    h, w = 300, 280
+    t = np.linspace(0.1 * np.pi, 0.9 * np.pi, 17)
+    for _ in range(25):
+        centre, r = rng.uniform(-40, 320, 2), rng.uniform(15, 200)
+        lm = np.tile(centre, (68, 1))
+        lm[:17] += r * np.c_[-np.cos(t), np.sin(t)] + rng.normal(0, 3, (17, 2))
+        lm[17:27] += np.c_[np.linspace(-0.7 * r, 0.7 * r, 10), np.full(10, -0.3 * r)]
+        lm[27] += [0, -0.2 * r]
+        lm[33] += [0, 0.3 * r]
+        lm[36] += [-0.4 * r, -0.1 * r]
+        lm[45] += [0.4 * r, -0.1 * r]
+        outline = np.r_[lm[1:16], lm[26:16:-1] + 0.5 * (lm[27] - lm[33])]
+        mask = Image.new("L", (w, h), 0)
+        ImageDraw.Draw(mask).polygon([tuple(p) for p in outline], fill=255)
+        feather = max(2.0, 0.04 * np.linalg.norm(lm[36] - lm[45]))
+        whole = np.clip(distance_transform_edt(np.asarray(mask) > 0) / feather, 0.0, 1.0)
+        np.testing.assert_array_equal(_face_region(lm, h, w), whole)

@@ -12,7 +12,6 @@ compose into one matrix. Calibrating a face is then one matrix product.
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import RBFInterpolator
 
 from ..base.errors import CalibrationError
 
@@ -45,6 +44,10 @@ def cardinal_matrix(centres: np.ndarray, points: np.ndarray, shape_mm: float,
     (V, n) float
         Row ``i`` gives the interpolant at ``points[i]`` as weights of the values.
     """
+    # (here, not at import: the operators are built once and cached, and
+    # scipy.interpolate with scipy.optimize took 0.18 s of every command's start)
+    from scipy.interpolate import RBFInterpolator
+
     try:
         rbf = RBFInterpolator(centres, np.eye(len(centres)), kernel="multiquadric",
                               epsilon=1.0 / shape_mm, degree=1, smoothing=smoothing)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..base.atomic import atomic_path
 from ..population.database import FaceDatabase
+from .png import save_png
 from ..render.plots import measure_distributions
 
 
@@ -48,6 +49,6 @@ def write_database_files(db: FaceDatabase, out_dir: str | Path) -> list[Path]:
         Path(tmp).write_text("\n".join(lines) + "\n")
     written.append(out / "measure_summary.csv")
     with atomic_path(out / "measure_distributions.png") as tmp:
-        measure_distributions(db).save(tmp, format="PNG")
+        save_png(measure_distributions(db), tmp)
     written.append(out / "measure_distributions.png")
     return written

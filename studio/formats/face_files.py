@@ -35,6 +35,7 @@ from ..generators.provenance import PhotoProvenance, provenance_from_dict
 from .fdp_file import FDPFile, fdp_bytes, parse_fdp_bytes, read_fdp_file
 from .glb import glb_bytes
 from .mesh_export import obj_files, ply_bytes
+from .png import png_data
 
 #: What a face's files can be, in the order they are made.
 FACE_FORMATS = ("fdp", "obj", "glb", "ply", "png")
@@ -88,12 +89,18 @@ def write_face_files(face: Face, folder: str | Path, formats=FACE_FORMATS, size:
     folder = Path(folder)
     formats = check_formats(formats, FACE_FORMATS)
     names, pool, panel = [], None, None
-    if "png" in formats:  # the picture is drawn (on the GL thread or the render helper) while the other files are made
+    skin = face.texture is not None and ("obj" in formats or "glb" in formats)
+    if "png" in formats or skin:
         from concurrent.futures import ThreadPoolExecutor
 
+        pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="face-studio-files")
+    if skin:  # the skin image is encoded (zlib: without the interpreter lock) while the OBJ's text is made
+        from .mesh_export import png_bytes
+
+        pool.submit(png_bytes, face.texture)
+    if "png" in formats:  # the picture is drawn (on the GL thread or the render helper) while the other files are made
         face.context.renderer.warm_up(size)
         face.vertices  # noqa: B018 - calibrated here, not on the drawing thread
-        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-panel")
         panel = pool.submit(face.panel, size)
     try:
         for kind in formats:  # one kind at a time: a face's files are not all in memory
@@ -108,9 +115,7 @@ def write_face_files(face: Face, folder: str | Path, formats=FACE_FORMATS, size:
 
 
 def _png(image: Image.Image) -> bytes:
-    buf = io.BytesIO()
-    image.save(buf, format="PNG")
-    return buf.getvalue()
+    return png_data(image)
 
 
 def blendshape_glb(face: Face) -> tuple[bytes, list[str]]:

@@ -10,6 +10,8 @@ the same face gives the same bytes.
 from __future__ import annotations
 
 import io
+import threading
+from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,7 @@ from ..generic.mesh import GenericMesh, load_generic_mesh
 from ..generic.appearance import Appearance, load_materials
 from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors
 from ..base.atomic import write_bytes_atomic
+from .png import png_data
 
 
 
@@ -84,25 +87,34 @@ def mtl_text(appearance: Appearance | None = None, skin_texture: str | None = No
     return "\n".join(lines)
 
 
-#: the last textures encoded, by their bytes' digest: a face's OBJ and GLB carry the same skin image
-_PNG_MEMO: dict[str, bytes] = {}
+#: the last textures encoded (or being encoded), by their bytes' digest: a face's
+#: OBJ and GLB carry the same skin image, and a writer may start it early on a thread
+_PNG_MEMO: dict[str, Future] = {}
+_PNG_LOCK = threading.Lock()
 
 
 def png_bytes(texture: np.ndarray) -> bytes:
-    """PNG of an (H, W, 3) uint8 image (a skin texture: encoded once for all of a face's files)."""
+    """PNG of an (H, W, 3) uint8 image (a skin texture: encoded once for all of a
+    face's files; a second caller while it is encoded waits for it). Any thread."""
     import hashlib
-
-    from PIL import Image
 
     image = np.ascontiguousarray(texture, dtype=np.uint8)
     key = hashlib.sha256(f"{image.shape}".encode() + image.tobytes()).hexdigest()
-    if key not in _PNG_MEMO:
-        buf = io.BytesIO()
-        Image.fromarray(image).save(buf, format="PNG")
-        if len(_PNG_MEMO) >= 2:
-            _PNG_MEMO.clear()
-        _PNG_MEMO[key] = buf.getvalue()
-    return _PNG_MEMO[key]
+    with _PNG_LOCK:
+        future = _PNG_MEMO.get(key)
+        mine = future is None
+        if mine:
+            if len(_PNG_MEMO) >= 2:
+                _PNG_MEMO.clear()
+            future = _PNG_MEMO[key] = Future()
+    if mine:
+        try:
+            future.set_result(png_data(image))
+        except BaseException as exc:
+            with _PNG_LOCK:
+                _PNG_MEMO.pop(key, None)
+            future.set_exception(exc)
+    return future.result()
 
 
 def obj_files(stem: str, vertices: np.ndarray, mesh: GenericMesh | None = None,

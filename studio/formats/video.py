@@ -19,6 +19,7 @@ from PIL import Image
 
 from ..base.errors import StudioError
 from ..base.atomic import atomic_path
+from .png import save_png
 
 #: libx264's speed preset: "veryfast" takes about half the encoding time of
 #: the default "medium" for a slightly larger file at the same quality (CRF 23).
@@ -272,7 +273,7 @@ def write_frames(folder: str | Path, frames: Iterable[np.ndarray]) -> Path:
     stages it: see :mod:`studio.base.output`)."""
     folder = Path(folder)
     for k, frame in enumerate(frames):
-        Image.fromarray(frame).save(folder / f"frame_{k:05d}.png")
+        save_png(frame, folder / f"frame_{k:05d}.png")
     return folder
 
 

@@ -19,7 +19,6 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..calibration.rigid import RigidPart, rigid_consistent
 from ..base.errors import StudioError
@@ -272,6 +271,8 @@ def _hard_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray 
     if request.categories:
         constraints.append({"type": "ineq", "fun": lambda z: ineq(z[None])[0],
                             "jac": lambda z: _jacobian(ineq, z)[1]})
+    from scipy.optimize import minimize  # (0.13 s to import: only the identikit needs it)
+
     try:
         res = minimize(lambda z: 0.5 * z @ z, _start(space, request), jac=lambda z: z, method="SLSQP",
                        bounds=[(-IDENTIKIT_Z_LIMIT, IDENTIKIT_Z_LIMIT)] * t, constraints=constraints,
@@ -311,6 +312,8 @@ def _soft_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray:
         i, ji = _jacobian(ineq, z)
         i = np.minimum(i, 0.0)
         return z + 2 * w * (je.T @ e + ji.T @ i)
+
+    from scipy.optimize import minimize
 
     res = minimize(soft, np.zeros(t), jac=soft_grad, method="L-BFGS-B",
                    bounds=[(-IDENTIKIT_Z_LIMIT, IDENTIKIT_Z_LIMIT)] * t, options={"maxiter": 200})

@@ -94,6 +94,7 @@ def make_shard(job: ShardJob) -> int:
     from ..calibration.rigid import rigid_consistent
     from ..base.atomic import write_bytes_atomic
     from ..formats.face_files import face_files
+    from ..formats.png import save_png
     from ..generators.provenance import RandomProvenance
 
     studio = worker_studio()
@@ -119,7 +120,7 @@ def make_shard(job: ShardJob) -> int:
             # than 4x multisampling at the size itself, and faster
             big = _thumbnails(face, 2 * job.thumbnail_size).render(face.vertices)
             buf = io.BytesIO()
-            Image.fromarray(big).resize((job.thumbnail_size,) * 2, Image.LANCZOS).save(buf, format="PNG")
+            save_png(Image.fromarray(big).resize((job.thumbnail_size,) * 2, Image.LANCZOS), buf)
             files["thumbnail"] = (f"{name}.png", buf.getvalue())
         for key in ("fdp", "glb", "thumbnail"):
             file_name, data = files.get(key, ("", b""))

@@ -14,6 +14,7 @@ from ..base.errors import StudioError
 from ..base.output import OutputFolder
 from ..face import Face
 from ..formats.face_files import read_face
+from ..formats.png import save_png
 from ..studio import Studio
 
 #: What ``face-studio expression-mix`` can write.
@@ -86,7 +87,7 @@ def run(studio: Studio, request: ExpressionMixRequest) -> ExpressionMixRun:
     with target.writing() as stage:
         if "png" in formats:
             with atomic_path(stage / f"{stem}.png") as tmp:
-                mix_sheet(face, weights, size).save(tmp, format="PNG")
+                save_png(mix_sheet(face, weights, size), tmp)
             written.append(f"{stem}.png")
         if "obj" in formats:
             write_obj(stage / f"{stem}.obj", vertices, face.mesh, face.appearance, face.texture)

@@ -13,6 +13,7 @@ from PIL import Image
 from ..base.atomic import atomic_path
 from ..base.output import OutputFolder
 from ..face import Face
+from ..formats.png import save_png
 from ..studio import Studio
 
 #: the gallery's identikit sheet: (face_shape, chin_shape) requests
@@ -184,7 +185,7 @@ def write_speech_demo(studio: Studio, out: str | Path, face: Face, text: str = S
     clip = write_speech(studio, face, text, [out_dir / "speech.mp4"], size=size, expression="joy:20", force=True)
     sheet = out_dir / "speech_frames.png"
     with atomic_path(sheet) as tmp:
-        speech_sheet(studio, face, text).save(tmp, format="PNG")
+        save_png(speech_sheet(studio, face, text), tmp)
     return [*clip.files, sheet]
 
 
@@ -218,7 +219,7 @@ def _write_gallery_into(studio: Studio, out_dir: Path, seed: int, count: int) ->
                         ("caricatures.png", caricature_sheet(studio, faces[5:9])),
                         ("expression_transfer.png", expression_transfer_sheet(studio, faces[5:9]))):
         with atomic_path(out_dir / name) as tmp:
-            image.save(tmp, format="PNG")
+            save_png(image, tmp)
         files.append(out_dir / name)
     files += write_demo_clip(studio, out_dir, faces[4])
     files += write_speech_demo(studio, out_dir, faces[9])

@@ -4,6 +4,7 @@ with ``fit.json`` and the landmark overlays beside the face's files."""
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from ..base.output import OutputFolder
 from ..face import Face
 from ..formats.face_files import FACE_FORMATS, write_face_files
 from ..formats.landmark_file import read_landmarks
+from ..formats.png import save_png
 from ..generators.photo import PhotoResult
 from ..photo.image import Photo, read_photo
 from ..studio import Studio
@@ -120,12 +122,18 @@ def run(studio: Studio, request: PhotoRequest) -> PhotoRun:
         warm_up(r.detector)  # the detector's process starts while the photo and the models load
     inputs = read_photo_inputs(r.image, r.landmarks, r.profile, r.profile_landmarks)
     made, result = studio.photo(inputs.photo, face=r.face, backend=r.detector, **inputs.arguments())
-    with target.writing() as stage:
+    pictures = ["landmarks.png"] + (["profile_landmarks.png"] if result.profile is not None else [])
+
+    def overlay(stage: Path, picture: str) -> None:
+        with atomic_path(stage / picture) as tmp:
+            save_png(landmark_overlay(result, profile=picture.startswith("profile")), tmp)
+
+    with target.writing() as stage, ThreadPoolExecutor(max_workers=1, thread_name_prefix="face-studio-overlay") as pool:
+        # the overlays (photo-sized PNGs: mostly zlib, which lets other threads run) beside the face's files
+        drawn = [pool.submit(overlay, stage, picture) for picture in pictures]
         names = write_face_files(made, stage, formats, size)
         doc = fit_document(result, studio.mesh.expression_names)
         write_bytes_atomic(stage / "fit.json", (json.dumps(doc, indent=1) + "\n").encode())
-        pictures = ["landmarks.png"] + (["profile_landmarks.png"] if result.profile is not None else [])
-        for picture in pictures:
-            with atomic_path(stage / picture) as tmp:
-                landmark_overlay(result, profile=picture.startswith("profile")).save(tmp, format="PNG")
+        for job in drawn:
+            job.result()
     return PhotoRun(made, result, [target.path / n for n in names + ["fit.json"] + pictures])

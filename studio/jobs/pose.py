@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from ..base.atomic import remove_tree
 from ..base.checks import check_size
 from ..base.output import OutputFile
 from ..face import Face
 from ..formats.face_files import read_face
+from ..formats.png import save_png
 from ..studio import Studio
 
 MESH_SUFFIXES = (".obj", ".glb", ".ply")
@@ -79,7 +79,7 @@ def _write_pose(face: Face, vertices: np.ndarray, targets: tuple[OutputFile, ...
     with contextlib.ExitStack() as stack:
         temporaries = [stack.enter_context(t.writing()) for t in targets]
         if suffix == ".png":
-            Image.fromarray(face.render_vertices(vertices, view, size)).save(temporaries[0], format="PNG")
+            save_png(face.render_vertices(vertices, view, size), temporaries[0])
         elif suffix == ".obj":
             from ..formats.mesh_export import write_obj
 

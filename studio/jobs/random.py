@@ -16,6 +16,7 @@ from ..base.checks import check_count, check_formats, check_seed, check_sigma, c
 from ..base.output import OutputFolder
 from ..face import Face
 from ..formats.face_files import FACE_FORMATS, write_face_files
+from ..formats.png import save_png
 from ..studio import MAX_RANDOM_COUNT, Studio
 
 RUN_FORMAT = "face-studio-run"
@@ -98,7 +99,7 @@ def write_random_into(out_dir: Path, faces: list[Face], seed: int, sigma: float,
                               title=f"Face Studio random faces: seed {seed}, ±{sigma:g} SD "
                                     f"(D = Mahalanobis distance from the mean face)")
         with atomic_path(out_dir / sheet) as tmp:
-            image.save(tmp, format="PNG")
+            save_png(image, tmp)
         files.append(sheet)
     manifest = {
         "format": RUN_FORMAT, "format_version": 1, "generator": "random", "seed": seed, "sigma": sigma,

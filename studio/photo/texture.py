@@ -12,6 +12,8 @@ blended by how squarely each point faces the camera, so no seam shows.
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import Future
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -92,8 +94,40 @@ def _raster_cached(mesh_id: int, size: int, mesh: GenericMesh) -> UVRaster:
     return UVRaster(size, a["rows"], a["cols"], a["corners"], a["bary"], a["ring"], a["ring_source"])
 
 
+_prefetched: dict[tuple[int, int], Future] = {}
+_prefetch_lock = threading.Lock()
+
+
+def prefetch(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> None:
+    """Start loading what a bake needs (the UV raster, the mirror map) on a thread
+    and return at once: about 0.3 s that overlap with the landmark detection and
+    the fit (the disk read, checksums and the tree's queries release the
+    interpreter lock). The next :func:`uv_raster` of this mesh and size waits for it."""
+    key = (id(mesh), int(size))
+    with _prefetch_lock:
+        if key in _prefetched:
+            return
+        future: Future = Future()
+        _prefetched[key] = future
+
+    def work() -> None:
+        try:
+            future.set_result((_raster_cached(id(mesh), int(size), mesh), mirror_vertices(mesh)))
+        except BaseException as exc:  # noqa: BLE001 - uv_raster makes it again and reports it
+            future.set_exception(exc)
+
+    threading.Thread(target=work, name="face-studio-prefetch", daemon=True).start()
+
+
 def uv_raster(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> UVRaster:
     """:func:`rasterize_uv`, cached per mesh and size."""
+    with _prefetch_lock:
+        pending = _prefetched.pop((id(mesh), int(size)), None)
+    if pending is not None:
+        try:
+            return pending.result()[0]
+        except Exception:  # noqa: BLE001 - made again here, where a failure is raised
+            pass
     return _raster_cached(id(mesh), int(size), mesh)
 
 
@@ -175,8 +209,17 @@ def _face_region(landmarks: np.ndarray, h: int, w: int) -> np.ndarray:
     ImageDraw.Draw(mask).polygon([tuple(p) for p in outline], fill=255)
     inside = np.asarray(mask) > 0
     feather = max(2.0, 0.04 * np.linalg.norm(lm[36] - lm[45]))
-    depth = distance_transform_edt(inside)
-    return np.clip(depth / feather, 0.0, 1.0)
+    # the distances within the outline's box and a margin of outside pixels only
+    # (the nearest outside pixel of an inside one is never farther out): a
+    # 1 MP photo's transform took 0.1 s
+    out = np.zeros((h, w))
+    rows, cols = np.nonzero(inside)
+    if not len(rows):
+        return out
+    r0, c0 = max(rows.min() - 2, 0), max(cols.min() - 2, 0)
+    box = (slice(r0, rows.max() + 3), slice(c0, cols.max() + 3))
+    out[box] = np.clip(distance_transform_edt(inside[box]) / feather, 0.0, 1.0)
+    return out
 
 
 def _forehead_skin(pixels: np.ndarray, landmarks: np.ndarray, region: np.ndarray) -> np.ndarray:

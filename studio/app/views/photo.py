@@ -12,6 +12,7 @@ import streamlit as st
 
 from ...base.errors import StudioError
 from ...formats.landmark_file import pts_text
+from ...formats.png import save_png
 from ...render.overlay import landmark_overlay
 from .. import state
 from ..landmark_editor import edited_landmarks, landmark_editor
@@ -74,7 +75,7 @@ def page() -> None:
         with st.expander(f"Profile: {g.profile.landmarks} landmarks, head turned "
                          f"{g.profile.yaw_pitch_roll_deg[0]:.0f}°", expanded=False):
             picture = io.BytesIO()
-            landmark_overlay(result, 900, profile=True).save(picture, format="PNG")
+            save_png(landmark_overlay(result, 900, profile=True), picture)
             st.image(picture.getvalue(), caption="profile: green as found or given, red as fitted", width=420)
     left, right = st.columns([2, 3], gap="large")
     with left:
