@@ -1,4 +1,4 @@
-"""``face-studio app``: the Streamlit server never outlives the command."""
+"""``face-studio app``: the Streamlit server (and its render helper) never outlive the command."""
 
 from __future__ import annotations
 
@@ -56,8 +56,11 @@ def _port_free(port: int) -> bool:
 def test_the_server_stops_with_the_command(how):
     port = free_port()
     proc = _serve(port)
+    server = psutil.Process(proc.pid).children()
+    assert len(server) == 1, "the command serves through a Streamlit child process"
+    # the server forked its render helper before Streamlit started: it is there before any page is asked for
+    assert len(server[0].children()) == 1, "the server has no render helper process"
     children = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
-    assert children, "the command serves through a Streamlit child process"
     proc.send_signal(how)
     proc.wait(timeout=60)
     assert _gone(children), "the Streamlit server kept running after the command ended"

@@ -1,5 +1,6 @@
-"""Start the studio app: ``streamlit run studio/app/main.py`` with settings for
-a local, offline studio."""
+"""Start the studio app: Streamlit serving studio/app/main.py (through
+:mod:`.serve`, which starts the render helper first) with settings for a
+local, offline studio."""
 
 from __future__ import annotations
 
@@ -33,15 +34,17 @@ def app_command(port: int = 8501, host: str = "127.0.0.1", browser: bool = False
     """
     if not isinstance(port, int) or not 1024 <= port <= 65535:
         raise StudioError(f"port must be a whole number from 1024 to 65535, not {port!r}")
-    return [sys.executable, "-m", "streamlit", "run", str(MAIN),
+    # this checkout's studio (not whichever the working folder holds), by path
+    serve = (f"import sys; sys.path.insert(0, {str(MAIN.parents[2])!r}); "
+             "from studio.app.serve import main; sys.exit(main())")
+    return [sys.executable, "-c", serve,
             "--server.port", str(port), "--server.address", host,
             "--server.headless", "false" if browser else "true",
             "--browser.gatherUsageStats", "false",
             "--server.fileWatcherType", "none",
             "--client.toolbarMode", "minimal",
             "--server.maxUploadSize", "40",  # MB: camera photos (FDP and landmark files are checked smaller)
-            "--global.developmentMode", "false",
-            "--", RENDER_HELPER]
+            "--global.developmentMode", "false"]
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
