@@ -3,7 +3,9 @@
 Every figure is the wall time of a new ``face-studio`` process (the app: from
 starting the server to its first page's pictures downloaded), the median of
 ``--runs`` runs with a warm disk cache of built models, beside one run with an
-empty cache (the first run ever) and the issue's target.
+empty cache (the first run ever, with the seconds its builds took from its
+``--verbose`` log: the first run should exceed the warm one by no more) and
+the issue's target.
 
     .venv/bin/python benchmarks/bench_cold.py [--runs 5] [--skip-app]
 
@@ -17,6 +19,7 @@ import argparse
 import asyncio
 import os
 import platform
+import re
 import shutil
 import statistics
 import subprocess
@@ -46,12 +49,22 @@ def face_studio() -> list[str]:
 
 
 def timed(words: list[str], env: dict) -> float:
+    return run(words, env)[0]
+
+
+def run(words: list[str], env: dict) -> tuple[float, str]:
+    """Wall seconds of ``face-studio WORDS`` in a new process, and what it wrote to stderr."""
     start = time.perf_counter()
     proc = subprocess.run(face_studio() + words, env=env, capture_output=True, text=True, cwd=ROOT)
     took = time.perf_counter() - start
     if proc.returncode != 0:
         raise SystemExit(f"face-studio {' '.join(words)} failed:\n{proc.stderr[-2000:]}")
-    return took
+    return took, proc.stderr
+
+
+def build_seconds(stderr: str) -> float:
+    """Seconds the artifacts' builds took, from a ``--verbose`` run's log lines."""
+    return sum(float(m) for m in re.findall(r"built \S+ in ([0-9.]+) s", stderr))
 
 
 def photo_of_a_megapixel(folder: Path) -> Path:
@@ -119,19 +132,21 @@ def main() -> None:
             return [w.format(out=out, photo=photo, face=face) for w in words]
 
         shutil.rmtree(cache, ignore_errors=True)
-        first = timed(fill(), env)  # the first run ever: builds what it needs
+        first, said = run(["--verbose", *fill()], env)  # the first run ever: builds what it needs
         warm = [timed(fill(), env) for _ in range(args.runs)]
-        rows.append((name, first, statistics.median(warm), min(warm), max(warm), target))
+        rows.append((name, first, build_seconds(said), statistics.median(warm), min(warm), max(warm), target))
     if not args.skip_app:
         shutil.rmtree(cache, ignore_errors=True)
         first = app_first_page(env, work / "app.log")
         warm = [app_first_page(env, work / "app.log") for _ in range(args.runs)]
-        rows.append(("app: first page", first, statistics.median(warm), min(warm), max(warm), APP_TARGET_S))
-    print("\n| command | first run (empty cache) | warm median | warm min–max | target | warm / target |")
-    print("|---|---|---|---|---|---|")
-    for name, first, med, lo, hi, target in rows:
-        print(f"| `{name}` | {first:.2f} s | **{med:.2f} s** | {lo:.2f}–{hi:.2f} s | ≤ {target:g} s | "
-              f"{med / target:.2f} |")
+        rows.append(("app: first page", first, None, statistics.median(warm), min(warm), max(warm), APP_TARGET_S))
+    print("\n| command | first run (empty cache) | its builds | first − warm | warm median | warm min–max | target "
+          "| warm / target |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, first, builds, med, lo, hi, target in rows:
+        built = "–" if builds is None else f"{builds:.2f} s"
+        print(f"| `{name}` | {first:.2f} s | {built} | {first - med:+.2f} s | **{med:.2f} s** | {lo:.2f}–{hi:.2f} s "
+              f"| ≤ {target:g} s | {med / target:.2f} |")
     sizes = sum(p.stat().st_size for p in cache.glob("*.npz")) if cache.is_dir() else 0
     print(f"\ncache after the last command: {sizes / 1e6:.1f} MB in {cache}")
     shutil.rmtree(work, ignore_errors=True)

@@ -40,10 +40,10 @@ _sequences: dict = {}
 def _thumbnails(face, size: int):
     """The worker's frame sequence for thumbnails (one per size, kept for the process).
 
-    A frame sequence, not the still renderer: its pixels depend on the vertices
-    alone, while pyrender's scene cache let a pixel depend on which face a
-    worker had drawn first, and a crowd must come out byte-identical
-    whatever the number of workers.
+    A frame sequence: one upload for all of a worker's thumbnails, its pixels a
+    function of the vertices alone (pyrender's scene cache once let a pixel
+    depend on which face a worker had drawn first), and a crowd must come out
+    byte-identical whatever the number of workers.
     """
     key = (size, face.appearance)
     if key not in _sequences:

@@ -1,1 +1,1 @@
-"""Offscreen rendering of calibrated faces (pyrender), usable from any thread."""
+"""Offscreen rendering of calibrated faces (the studio's own OpenGL layer), usable from any thread."""

@@ -1,25 +1,25 @@
 """Pictures drawn by a helper process, on the machine's other core.
 
-A command spends about a second importing the OpenGL stack (trimesh,
-PyOpenGL, pyrender) and making a GL context before its first picture, and
-the calibration, the exports and that import all hold Python's one
-interpreter lock: on a thread they take turns. A helper process does the
-import, makes the context and draws (stills and clip frames) while the
-command works on: ``face-studio random --count 1`` took 3.9 s with the GL
-thread and 3.1 s with the helper (2 cores, one run; ``benchmarks/bench_cold.py``).
+A command's first picture waits for PyOpenGL's import and a GL context (about
+half a second), and the calibration, the exports and the drawing all hold
+Python's one interpreter lock: on a thread they take turns. A helper process
+makes the context while the command imports and loads its models, then draws
+(stills and clip frames) while the command works on; the command sends it
+plain arrays (:mod:`.gl`) and gets pixels back.
 
 A front end turns it on (:func:`allow_helper`): the CLI for its one command
 (a fork, started as the command starts, :func:`start_helper`, or at the
 renderer's first warm-up or render if this process has no GL context yet),
-the served app for all its sessions (a new interpreter: forking a threaded
-server is not safe). Crowd workers, in-process test harnesses and library
-callers keep the GL thread. The helper draws with an ordinary
-:class:`~.renderer.FaceRenderer` of its own, so the pictures are the same
-bytes. It ends with its front end's process (its end of the pipe closes;
-the CLI also terminates it at exit), and a fork never runs anything of the
-command's: it leaves with ``os._exit``. If it dies, the next call raises a
-one-line :class:`~studio.base.errors.StudioError` and this process draws
-from then on.
+the app's server for all its sessions (forked before Streamlit starts its
+threads, :mod:`studio.app.serve`; a server started otherwise spawns a new
+interpreter, as forking a threaded process is not safe). Crowd workers,
+in-process test harnesses and library callers keep the GL thread. The helper
+runs the same :class:`.gl.Server` as the GL thread, so the pictures are the
+same bytes. It ends with its front end's process (its end of the pipe
+closes; the front end also terminates it at exit), and a fork never runs
+anything of the command's: it leaves with ``os._exit``. If it dies, the next
+call raises a one-line :class:`~studio.base.errors.StudioError` and this
+process draws from then on.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ _lock = threading.Lock()
 
 
 def allow_helper(allowed: bool = True, spawn: bool = False) -> None:
-    """Let renders of the generic face go to a helper process (a front end's
+    """Let renders go to a helper process (a front end's
     choice: see the module's notes). For this process only: a process forked
     from it (a multiprocessing worker) draws itself.
 
@@ -100,7 +100,7 @@ def helper(size: int, samples: int, has_context: bool) -> "RenderHelper | None":
 
 
 class RenderHelper:
-    """A forked process that renders for this one (see the module's notes).
+    """A forked or spawned process that renders for this one (see the module's notes).
 
     Calls are answered in order; a reader thread takes the answers, so
     several may be under way (a clip's next frame is asked for while the last
