@@ -329,24 +329,28 @@ def bake(mesh: GenericMesh, posed: np.ndarray, fit: PhotoFit, pixels: np.ndarray
     v_uv = fit.project(posed)
     v_z = posed @ towards
     v_facing = normals @ towards
-    pixels_f = pixels.astype(np.float32)
+    # one contiguous array per channel: scipy's look-up in a strided channel took twice as long
+    channels = [pixels[..., c].astype(np.float32) for c in range(3)]
 
     def look(corners: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Colour and visibility weight of surface points given by corners x bary."""
+        facing = (bary * v_facing[corners]).sum(axis=1)
+        weight = _smooth(facing, PHOTO_TEXTURE_FACING_MIN, PHOTO_TEXTURE_FACING_FULL)
+        # only the points turned towards the camera can be seen (about half the head)
+        front = np.flatnonzero(weight > 0)
+        corners, bary = corners[front], bary[front]
         uv = np.einsum("nk,nkd->nd", bary, v_uv[corners])
         z = (bary * v_z[corners]).sum(axis=1)
-        facing = (bary * v_facing[corners]).sum(axis=1)
         ci = np.clip((uv[:, 1] / cell).astype(int), 0, gh - 1)
         cj = np.clip((uv[:, 0] / cell).astype(int), 0, gw - 1)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
         unhidden = z >= zbuf[ci, cj] - PHOTO_TEXTURE_DEPTH_TOLERANCE_MM
-        weight = _smooth(facing, PHOTO_TEXTURE_FACING_MIN, PHOTO_TEXTURE_FACING_FULL) * inside * unhidden
-        some = np.flatnonzero(weight > 0)  # only these need the photo
-        at = [uv[some, 1], uv[some, 0]]
+        weight[front] *= inside * unhidden
+        seen = weight[front] > 0  # only these need the photo
+        some, at = front[seen], [uv[seen, 1], uv[seen, 0]]
         weight[some] *= map_coordinates(region, at, order=1, mode="constant", cval=0.0)
-        colour = np.zeros((len(uv), 3))
-        colour[some] = np.stack([map_coordinates(pixels_f[..., c], at, order=1, mode="nearest")
-                                 for c in range(3)], axis=1)
+        colour = np.zeros((len(weight), 3))
+        colour[some] = np.stack([map_coordinates(c, at, order=1, mode="nearest") for c in channels], axis=1)
         return colour, weight
 
     direct, w_direct = _in_halves(look, r.corners, r.bary)
