@@ -8,6 +8,7 @@ Arrays and faces in, faces out: writing files is the jobs' work
 
 from __future__ import annotations
 
+import threading
 from functools import cached_property
 from pathlib import Path
 
@@ -290,6 +291,9 @@ class Studio:
             from .photo.texture import prefetch
 
             prefetch(self.mesh)  # loads while the landmarks are found and fitted
+        # so do the calibration's solves, which the face needs after the bake (the
+        # disk read, checksums and kd-trees let this thread run meanwhile)
+        threading.Thread(target=lambda: self.context.calibrator, name="face-studio-prefetch", daemon=True).start()
         model, encoder = self.landmark_model, self.photo_encoder
         with one_blas_thread():  # small solves: a second BLAS thread only costs (studio/base/threads.py)
             result = fit_photo(model, self.feature_points, photo, landmarks, landmarks_source, face,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import threading
 from concurrent.futures import Future
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -47,22 +48,43 @@ def obj_text(vertices: np.ndarray, mesh: GenericMesh, mtl_name: str) -> str:
     out.write("# units: millimetres; +x the subject's left, +y up, +z out of the face\n")
     out.write(f"mtllib {mtl_name}\n")
     out.write(_fmt_rows("v", _clean(vertices, 4), "%.4f"))
-    out.write(_fmt_rows("vt", _clean(mesh.uvs, 6), "%.6f"))
-    faces, fuv, fmat = mesh.faces + 1, mesh.face_uvs + 1, mesh.face_material
-    for k, name in enumerate(mesh.materials):
-        sel = fmat == k
-        if not sel.any():
-            continue
-        out.write(f"g {name}\nusemtl {name}\ns 1\n")
-        for quad in (True, False):
-            part = sel & ((mesh.faces[:, 3] >= 0) == quad)
-            n = 4 if quad else 3
-            if not part.any():
-                continue
-            pairs = np.stack([faces[part][:, :n], fuv[part][:, :n]], axis=2).reshape(-1, 2 * n)
-            line = "f " + " ".join(["%d/%d"] * n) + "\n"
-            out.write((line * len(pairs)) % tuple(pairs.ravel().tolist()))
+    out.write(_obj_layout(id(mesh), mesh))
     return out.getvalue()
+
+
+@lru_cache(maxsize=2)
+def _obj_layout(mesh_id: int, mesh: GenericMesh) -> str:
+    """The OBJ's lines after its vertices (``vt`` lines, groups and faces): the
+    mesh's alone, the same for every face, so formatted once and kept in the
+    disk cache (:mod:`studio.base.cache`; 0.1 s of every command's first OBJ)."""
+    import sys
+
+    from ..base.cache import Artifact, array_digest, artifact_key, load_or_build
+
+    def build() -> dict[str, np.ndarray]:
+        out = io.StringIO()
+        out.write(_fmt_rows("vt", _clean(mesh.uvs, 6), "%.6f"))
+        faces, fuv, fmat = mesh.faces + 1, mesh.face_uvs + 1, mesh.face_material
+        for k, name in enumerate(mesh.materials):
+            sel = fmat == k
+            if not sel.any():
+                continue
+            out.write(f"g {name}\nusemtl {name}\ns 1\n")
+            for quad in (True, False):
+                part = sel & ((mesh.faces[:, 3] >= 0) == quad)
+                n = 4 if quad else 3
+                if not part.any():
+                    continue
+                pairs = np.stack([faces[part][:, :n], fuv[part][:, :n]], axis=2).reshape(-1, 2 * n)
+                line = "f " + " ".join(["%d/%d"] * n) + "\n"
+                out.write((line * len(pairs)) % tuple(pairs.ravel().tolist()))
+        return {"text": np.frombuffer(out.getvalue().encode("ascii"), dtype=np.uint8)}
+
+    layout = array_digest(mesh.uvs, mesh.faces, mesh.face_uvs, mesh.face_material,
+                          np.frombuffer("\n".join(mesh.materials).encode(), dtype=np.uint8))
+    key = artifact_key("obj-layout", 1, modules=[sys.modules[__name__]], parts=[layout])
+    arrays = load_or_build(Artifact("obj-layout", key, build, "the OBJ layout of the generic face"))
+    return arrays["text"].tobytes().decode("ascii")
 
 
 def skin_color(name: str, style, appearance: Appearance | None):
