@@ -62,6 +62,12 @@ def run(words: list[str], env: dict) -> tuple[float, str]:
     return took, proc.stderr
 
 
+def _seconds(command: list[str], env: dict) -> float:
+    start = time.perf_counter()
+    subprocess.run(command, env=env, check=True, capture_output=True, cwd=ROOT)
+    return time.perf_counter() - start
+
+
 def build_seconds(stderr: str) -> float:
     """Seconds the artifacts' builds took, from a ``--verbose`` run's log lines."""
     return sum(float(m) for m in re.findall(r"built \S+ in ([0-9.]+) s", stderr))
@@ -119,6 +125,12 @@ def main() -> None:
     env = dict(os.environ, FACE_STUDIO_CACHE=str(cache), PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "egl"))
     print(f"Face Studio cold-start benchmark - {platform.node()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; fresh processes, median of {args.runs} warm runs")
+    # this VM's speed drifts (fresh-process figures by up to a third within a day):
+    # a fixed fresh-process task, timed beside the commands, to compare runs by
+    reference = statistics.median(
+        _seconds([sys.executable, "-c", "import numpy, scipy.sparse, scipy.spatial"], env) for _ in range(5))
+    print(f"reference: a fresh interpreter importing numpy, scipy.sparse and scipy.spatial takes {reference:.2f} s "
+          "(median of 5)")
     photo = photo_of_a_megapixel(work)
     face_dir = work / "face"
     subprocess.run(face_studio() + ["random", "--seed", "4", "--formats", "fdp", "--out", str(face_dir)], env=env,

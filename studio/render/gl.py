@@ -360,10 +360,20 @@ class Server:
         return self._targets[key]
 
     def prepare(self, size: int, samples: int) -> None:
-        """Make the context, the shader and a ``size``² framebuffer now (about
-        0.1 s on Mesa), so the first draw finds them made."""
+        """Make the context, the shader and a ``size``² framebuffer now, and draw
+        one throw-away triangle into it: Mesa's software rasteriser compiles the
+        shader for its state at the first draw (0.1 s of a first 512² still).
+        The first real draw then finds all of it made."""
         GL = self._gl()
         self._target(GL, size, samples)
+        ident = -1  # (callers' ids are positive)
+        corners = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+        self.upload(ident, np.arange(3, dtype=np.uint32), np.tile([0.5, 0.5, 0.5, 1.0, 0.5, 0.0], (3, 1)))
+        camera = Camera(view_projection=np.eye(4), eye=np.array([0.0, 0.0, 2.0]),
+                        towards_light=np.tile([0.0, 0.0, 1.0], (LIGHT_COUNT, 1)), radiance=np.ones((LIGHT_COUNT, 3)),
+                        ambient=np.zeros(3), background=(0.0, 0.0, 0.0), near=1.0, far=3.0)
+        self.draw(ident, np.hstack([corners, np.tile([0.0, 0.0, 1.0], (3, 1))]), camera, size, samples, True)
+        self.free(ident)
 
     def upload(self, ident: int, indices: np.ndarray, static: np.ndarray) -> None:
         """Store a mesh: (T·3,) uint32 triangle ``indices`` into its (n, 6) float32
