@@ -578,5 +578,23 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:  # pragma: no cover - the console script; tests call main()
+    """``face-studio`` from a shell: :func:`main`, then a quick exit.
+
+    The command's files are written and closed when it returns, so the
+    interpreter's own teardown (freeing the loaded models, module by module:
+    0.05-0.2 s of a photo command on 2 cores) is skipped: the exit handlers
+    run (the render helper's and the detector's stops, logging's flush) and
+    the process leaves with its exit code.
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    import atexit
+
+    atexit._run_exitfuncs()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()
