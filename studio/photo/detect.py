@@ -481,6 +481,20 @@ def _without_plotting() -> None:
     sys.modules["matplotlib"], sys.modules["matplotlib.pyplot"] = package, pyplot
 
 
+#: Side of the blank image a warmed-up backend is run on once.
+WARM_UP_SIZE = 64
+
+
+def _first_image(backend: Backend) -> None:
+    """Run a new backend once on a blank image: MediaPipe starts its graphs at its
+    first image (0.15 s of the first photo's detection; a blank image, 0.02 s).
+    A backend that refuses it is left to the photo, which reports its error."""
+    try:
+        backend(np.zeros((WARM_UP_SIZE, WARM_UP_SIZE, 3), dtype=np.uint8))
+    except Exception:  # noqa: BLE001 - see above
+        pass
+
+
 def _serve(fd: int) -> None:
     """The worker's loop (in its own process; stdout and stderr are its log):
     the caller's ``sys.path``, then (name, factory, image) in and
@@ -508,6 +522,8 @@ def _serve(fd: int) -> None:
             try:
                 if name not in made or made[name][0] is not factory:
                     made[name] = (factory, factory())
+                    if image is None:
+                        _first_image(made[name][1])
                 reply = ("ok", [] if image is None else
                          [np.asarray(p, dtype=np.float64) for p in made[name][1](image)])
             except Exception as exc:  # noqa: BLE001 - handed to the caller, raised there
