@@ -148,7 +148,9 @@ def artifact_path(name: str, key: str, folder: Path | None = None) -> Path:
 
 
 def _array_digest(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+    # the array's own memory, not a copy of it (52 MB for the generic face)
+    a = np.ascontiguousarray(a)
+    return hashlib.sha256(a.view(np.uint8).reshape(-1) if a.size else b"").hexdigest()
 
 
 def _encode(name: str, key: str, arrays: dict[str, np.ndarray]) -> bytes:
