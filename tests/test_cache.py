@@ -227,3 +227,28 @@ def test_a_command_writes_the_same_bytes_with_and_without_the_cache(tmp_path, mo
     assert err.count("building the facial database") == 3  # empty, after --clear, and in memory
     assert err.count("cannot be written") == 1
     assert runs[0] == runs[1] == runs[2] == runs[3]
+
+
+def test_an_artifact_reads_back_as_numpy_reads_it(tmp_path):
+    """The cache's own reader (straight from the file into new arrays) gives what
+    numpy's gives, for every layout an artifact may hold; a compressed file is
+    left to numpy's reader; the arrays are writeable copies, as numpy's are."""
+    rng = np.random.default_rng(3)
+    arrays = {"floats": rng.normal(size=(7, 5)),
+              "fortran": np.asfortranarray(rng.normal(size=(4, 6)).astype(np.float32)),
+              "ints": rng.integers(-9, 9, size=(3, 2, 2)), "bytes": rng.integers(0, 255, 11).astype(np.uint8),
+              "empty": np.zeros((0, 3)), "scalar": np.array(2.5), "big_endian": np.arange(6, dtype=">i4"),
+              "flags": rng.random(9) > 0.5}
+    path = tmp_path / "a.npz"
+    path.write_bytes(cache._encode("test", "k", arrays))
+    got = cache._read_members(path)
+    with np.load(path) as z:
+        want = {k: z[k] for k in z.files}
+    assert set(got) == set(want) == set(arrays) | {cache._META}
+    for k, a in want.items():
+        assert got[k].dtype == a.dtype and got[k].shape == a.shape and np.array_equal(got[k], a), k
+        assert got[k].flags.writeable, k
+    assert cache._decode(path, "test", "k").keys() == arrays.keys()
+    compressed = tmp_path / "c.npz"
+    np.savez_compressed(compressed, x=np.ones(3))
+    assert cache._read_members(compressed) is None

@@ -168,30 +168,81 @@ class DamagedArtifact(Exception):
 
 def _decode(path: Path, name: str, key: str) -> dict[str, np.ndarray]:
     try:
-        # read whole, then parsed: numpy leaves the file open when its zip is damaged
-        with np.load(io.BytesIO(path.read_bytes()), allow_pickle=False) as z:
-            files = set(z.files)
-            if _META not in files:
-                raise DamagedArtifact("no header")
-            meta = json.loads(bytes(z[_META]).decode())
-            if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
-                raise DamagedArtifact(f"format {meta.get('format')!r} version {meta.get('format_version')!r}, "
-                                      f"this release reads {FORMAT} {FORMAT_VERSION}")
-            if meta.get("name") != name or meta.get("key") != key:
-                raise DamagedArtifact("built from other inputs than its name says")
-            if set(meta.get("arrays", {})) != files - {_META}:
-                raise DamagedArtifact("arrays missing or added")
-            out = {}
-            for k, info in meta["arrays"].items():
-                a = z[k]
-                if _array_digest(a) != info.get("sha256"):
-                    raise DamagedArtifact(f"array {k!r} does not match its checksum")
-                out[k] = a
-            return out
+        z = _read_members(path)
+        if z is None:  # not as this module writes them: numpy's own reader
+            # (read whole, then parsed: numpy leaves the file open when its zip is damaged)
+            with np.load(io.BytesIO(path.read_bytes()), allow_pickle=False) as npz:
+                z = {k: npz[k] for k in npz.files}
+        if _META not in z:
+            raise DamagedArtifact("no header")
+        meta = json.loads(bytes(z[_META]).decode())
+        if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+            raise DamagedArtifact(f"format {meta.get('format')!r} version {meta.get('format_version')!r}, "
+                                  f"this release reads {FORMAT} {FORMAT_VERSION}")
+        if meta.get("name") != name or meta.get("key") != key:
+            raise DamagedArtifact("built from other inputs than its name says")
+        if set(meta.get("arrays", {})) != set(z) - {_META}:
+            raise DamagedArtifact("arrays missing or added")
+        out = {}
+        for k, info in meta["arrays"].items():
+            a = z[k]
+            if _array_digest(a) != info.get("sha256"):
+                raise DamagedArtifact(f"array {k!r} does not match its checksum")
+            out[k] = a
+        return out
     except DamagedArtifact:
         raise
     except Exception as exc:  # noqa: BLE001 - BadZipFile, OSError, ValueError...: any unreadable file is damaged
         raise DamagedArtifact(f"unreadable ({type(exc).__name__}: {exc})") from None
+
+
+def _read_members(path: Path) -> dict[str, np.ndarray] | None:
+    """The arrays of an uncompressed ``.npz``, each read straight from the file into
+    a new array; None for a file laid out otherwise (compressed members, an
+    ``.npy`` format version other than 1 or 2).
+
+    numpy's reader goes through zipfile's buffered, CRC-checked reads and copies
+    once more: 0.2 s for the 52 MB generic face, which every command loads; this
+    takes a third of that. Damage is found by the arrays' checksums in the header
+    (:func:`_decode`), as before.
+    """
+    import struct
+    import zipfile
+
+    fmt = np.lib.format
+    out: dict[str, np.ndarray] = {}
+    with open(path, "rb") as f:
+        with zipfile.ZipFile(f) as z:  # (the central directory only)
+            infos = z.infolist()
+        size = os.fstat(f.fileno()).st_size
+        for info in infos:
+            if info.compress_type != zipfile.ZIP_STORED or not info.filename.endswith(".npy"):
+                return None
+            f.seek(info.header_offset)
+            local = f.read(30)
+            if len(local) != 30 or local[:4] != b"PK\x03\x04":
+                raise DamagedArtifact(f"member {info.filename!r} has no local header")
+            name_length, extra_length = struct.unpack("<HH", local[26:30])
+            start = info.header_offset + 30 + name_length + extra_length
+            f.seek(start)
+            version = fmt.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = fmt.read_array_header_1_0(f)
+            elif version == (2, 0):
+                shape, fortran, dtype = fmt.read_array_header_2_0(f)
+            else:
+                return None
+            if dtype.hasobject:
+                raise DamagedArtifact(f"member {info.filename!r} holds Python objects")
+            count = int(np.prod(shape, dtype=np.int64))
+            if f.tell() + count * dtype.itemsize != start + info.file_size or start + info.file_size > size:
+                raise DamagedArtifact(f"member {info.filename!r} is not the size its header says")
+            flat = np.empty(count, dtype=dtype)
+            if f.readinto(flat.view(np.uint8)) != flat.nbytes:
+                raise DamagedArtifact(f"member {info.filename!r} is cut short")
+            a = flat.reshape(shape[::-1]).transpose() if fortran else flat.reshape(shape)
+            out[info.filename[:-4]] = a
+    return out
 
 
 @contextlib.contextmanager
