@@ -129,7 +129,7 @@ def _draws(size: int, formats=("png",), antialias: bool = True) -> None:
 
 
 def cmd_random(args) -> int:
-    _draws(args.size, args.formats if args.count == 1 else ("png",))
+    _draws(args.size, args.formats)
     from .jobs import random
 
     request = random.RandomRequest(args.out, args.count, args.seed, args.sigma, args.formats, args.size, args.force)
@@ -391,7 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=_whole, default=1, help="number of faces (default 1)")
     _seed_sigma(p, seed_help="seed; face i depends on (seed, i) only")
     _out(p)
-    _face_formats(p)
+    _face_formats(p, help=f"comma-separated: {FACE_FORMATS_TEXT} (default all); png: each face's picture and, "
+                          "for more than one face, the contact sheet (without png nothing is rendered)")
     _size(p)
 
     p = command("crowd", cmd_crowd, "thousands to millions of distinct random faces on Dask, resumable")

@@ -72,6 +72,23 @@ def test_a_face_does_not_depend_on_the_crowd_size(random_run, tmp_path):
     assert not (one / "contact_sheet.png").exists()
 
 
+def test_random_without_png_renders_nothing(tmp_path, monkeypatch):
+    """``--formats`` governs the pictures: without png no face is drawn and no contact sheet made."""
+    from studio.render.renderer import FaceRenderer
+
+    def no_drawing(*args, **kwargs):
+        raise AssertionError("a picture was drawn though png is not among the formats")
+
+    for name in ("render", "warm_up", "sequence"):
+        monkeypatch.setattr(FaceRenderer, name, no_drawing)
+    out = tmp_path / "npcs"
+    assert cli.main(["random", "--count", "3", "--seed", "2", "--formats", "fdp,ply", "--out", str(out)]) == 0
+    assert listing(out) == ["face_0000", "face_0001", "face_0002", "manifest.json"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["contact_sheet"] is None and manifest["formats"] == ["fdp", "ply"]
+    assert sorted(p.name for p in (out / "face_0001").iterdir()) == ["face_0001.fdp.json", "face_0001.ply"]
+
+
 BAD_RANDOM = [
     (["--count", "0"], "count must be at least 1"),
     (["--count", "-4"], "count must be at least 1"),

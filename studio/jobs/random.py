@@ -50,8 +50,8 @@ class RandomRun:
 def run(studio: Studio, request: RandomRequest, progress: Callable[[int, int], None] | None = None) -> RandomRun:
     """Make random faces and write each into ``out/face_NNNN/``.
 
-    For more than one face a contact sheet (``contact_sheet.png``) is
-    written too, and always a ``manifest.json``. Arguments are checked
+    For more than one face, with ``png`` among the formats, a contact sheet
+    (``contact_sheet.png``) is written too, and always a ``manifest.json``. Arguments are checked
     before anything is written; the run's files appear together when it
     is done, or not at all (``out``: a new, empty or earlier ``random``
     folder, or ``force``: see :mod:`studio.base.output`).
@@ -62,14 +62,14 @@ def run(studio: Studio, request: RandomRequest, progress: Callable[[int, int], N
     formats = check_formats(r.formats, FACE_FORMATS)
     size = check_size(r.size)
     target = OutputFolder(r.out, "random", r.force)
-    if "png" in formats or count > 1:  # the GL context is made while the faces are
+    if "png" in formats:  # the GL context is made while the faces are
         studio.context.renderer.warm_up(size)
     faces = studio.random_faces(count, seed, sigma)
     with target.writing() as stage:
         written = write_random_into(stage, faces, seed, sigma, formats, size, progress)
     out_dir = target.path
     folders = [out_dir / f.name for f in faces]
-    sheet = out_dir / "contact_sheet.png" if count > 1 else None
+    sheet = out_dir / "contact_sheet.png" if count > 1 and "png" in formats else None
     return RandomRun(out=out_dir, faces=faces, folders=folders, contact_sheet=sheet,
                      manifest=out_dir / "manifest.json", files=[out_dir / p for p in written])
 
@@ -79,18 +79,19 @@ def write_random_into(out_dir: Path, faces: list[Face], seed: int, sigma: float,
     """Write random faces, their contact sheet and manifest into an existing
     folder (no checks of what is there); the paths written, relative to it."""
     count = len(faces)
+    sheet_wanted = count > 1 and "png" in formats  # pictures only where png is asked for
     files, thumbs = [], []
     for k, face in enumerate(faces):
         folder = out_dir / face.name
         folder.mkdir()
         files += [f"{face.name}/{n}" for n in write_face_files(face, folder, formats, size)]
-        if count > 1:
+        if sheet_wanted:
             thumbs.append(face.render("three_quarter", size).resize((256, 256), Image.LANCZOS))
         face.release()
         if progress:
             progress(k + 1, count)
     sheet = None
-    if count > 1:
+    if sheet_wanted:
         from ..render.pictures import contact_sheet
 
         sheet = "contact_sheet.png"
