@@ -147,9 +147,10 @@ def cmd_crowd(args) -> int:
                                  tuple(parse_range(r) for r in args.ranges), args.formats, args.scheduler,
                                  args.workers, args.shard_size, args.force)
     result = crowd.run(_studio(), request, progress=_bar("faces", "face"))
+    apart = ("pairwise distances not checked (no --min-distance)" if result.closest_pair is None
+             else f"closest pair {result.closest_pair:.2f} SD")
     print(f"crowd of {result.count} faces in {result.out}: {result.made_shards} shard(s) made, "
-          f"{result.skipped_shards} already done; closest pair {result.closest_pair:.2f} SD; "
-          f"manifest {result.manifest}")
+          f"{result.skipped_shards} already done; {apart}; manifest {result.manifest}")
     return 0
 
 

@@ -81,6 +81,7 @@ def test_local_run_resumes_and_refuses_another_crowd(studio, tmp_path):
     out = tmp_path / "crowd"
     first = run_crowd(studio, out, 12, seed=1, formats=("fdp", "png"), shard_size=5, local=True)
     assert (first.made_shards, first.skipped_shards) == (3, 0)
+    assert first.closest_pair is None  # no minimum distance asked: not checked (it said "nan SD")
     assert verify_crowd(out) == (12, [])
     again = run_crowd(studio, out, 12, seed=1, formats=("fdp", "png"), shard_size=5, local=True)
     assert (again.made_shards, again.skipped_shards) == (0, 3)
@@ -104,8 +105,9 @@ def test_same_crowd_whatever_the_workers(studio, tmp_path):
     runs = []
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        run_crowd(studio, out, 16, seed=9, min_distance=5.0, formats=("fdp", "glb", "png"), shard_size=3,
-                  workers=workers)
+        made = run_crowd(studio, out, 16, seed=9, min_distance=5.0, formats=("fdp", "glb", "png"), shard_size=3,
+                         workers=workers)
+        assert made.closest_pair >= 5.0
         assert verify_crowd(out) == (16, [])
         runs.append(out)
     assert (runs[0] / "manifest.parquet").read_bytes() == (runs[1] / "manifest.parquet").read_bytes()

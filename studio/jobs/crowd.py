@@ -70,7 +70,7 @@ class CrowdRun:
     made_shards: int  #: shards made by this run (the rest were already done)
     skipped_shards: int
     manifest: Path
-    closest_pair: float  #: smallest Mahalanobis distance between two faces
+    closest_pair: float | None  #: smallest Mahalanobis distance between two faces; None: not checked
     plan_s: float = 0.0  #: choosing the faces
     startup_s: float = 0.0  #: starting the workers and building their studios
     making_s: float = 0.0  #: making the shards
@@ -277,7 +277,7 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
     finally:
         lock.close()
         _close(client, cluster)
-    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, plan.closest_pair(), plan_s,
+    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, _checked(plan.closest_pair()), plan_s,
                     startup_s, making_s)
 
 
@@ -381,3 +381,8 @@ def run(studio, request: CrowdRequest, progress=None) -> CrowdRun:
     r = request
     return run_crowd(studio, r.out, r.count, r.seed, r.sigma, r.min_distance, dict(r.ranges), r.formats, r.scheduler,
                      r.workers, r.shard_size, progress=progress, force=r.force)
+
+
+def _checked(closest: float) -> float | None:
+    """The plan's closest pair, None where it was not checked (NaN: no minimum distance asked)."""
+    return None if np.isnan(closest) else closest
