@@ -83,6 +83,7 @@ def test_local_run_resumes_and_refuses_another_crowd(studio, tmp_path):
     assert (first.made_shards, first.skipped_shards) == (3, 0)
     assert first.closest_pair is None  # no minimum distance asked: not checked (it said "nan SD")
     assert verify_crowd(out) == (12, [])
+    assert not (out / "crowd.lock").exists()  # a finished folder holds the crowd only
     again = run_crowd(studio, out, 12, seed=1, formats=("fdp", "png"), shard_size=5, local=True)
     assert (again.made_shards, again.skipped_shards) == (0, 3)
     with pytest.raises(StudioError, match="holds another crowd"):
@@ -198,3 +199,18 @@ def test_workers_start_under_a_foreign_main_script(studio, tmp_path, monkeypatch
     run_crowd(studio, tmp_path / "c", 4, seed=1, formats=("fdp",), shard_size=2, workers=1)
     assert verify_crowd(tmp_path / "c") == (4, [])
     assert sys.modules["__main__"] is main
+
+
+def test_the_crowd_lock_keeps_a_second_run_out_and_goes_with_the_run(tmp_path):
+    from studio.jobs.crowd import _Lock
+
+    first = _Lock(tmp_path)
+    with pytest.raises(StudioError, match="being written by another crowd run"):
+        _Lock(tmp_path)
+    first.close()
+    assert not (tmp_path / "crowd.lock").exists()
+    # a lock file left by a killed run (no process holds it) is taken, and removed after
+    (tmp_path / "crowd.lock").write_text("")
+    second = _Lock(tmp_path)
+    second.close()
+    assert list(tmp_path.iterdir()) == []

@@ -133,17 +133,39 @@ def _remove_leftovers(out: Path) -> int:
     return gone
 
 
-def _lock(out: Path):
-    """Hold ``crowd.lock`` for this run (released by the OS however the process ends)."""
-    import fcntl
+class _Lock:
+    """``crowd.lock``, held for this run (released by the OS however the process
+    ends) and removed when the run ends, so a finished crowd folder holds the
+    crowd only. It is removed while held, and a lock taken on a file that was
+    removed meanwhile is taken again on the new one: two runs never both hold it."""
 
-    handle = open(out / "crowd.lock", "a+")
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        handle.close()
-        raise StudioError(f"{out} is being written by another crowd run") from None
-    return handle
+    def __init__(self, out: Path):
+        import fcntl
+
+        self.path = out / "crowd.lock"
+        for _ in range(10):
+            handle = open(self.path, "a+")
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                handle.close()
+                raise StudioError(f"{out} is being written by another crowd run") from None
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(handle.fileno()).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self.handle = handle
+                return
+            handle.close()  # the run that held it removed it as this one took it: take the new one
+        raise StudioError(f"{self.path} keeps being replaced: another crowd run?")
+
+    def close(self) -> None:
+        try:
+            self.path.unlink()
+        except FileNotFoundError:
+            pass
+        self.handle.close()
 
 
 def _jobs(out: Path, plan: CrowdPlan, formats, shard_size: int) -> list[ShardJob]:
@@ -245,7 +267,7 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest").mkdir(exist_ok=True)
     try:
-        lock = _lock(out)
+        lock = _Lock(out)
     except BaseException:
         _close(client, cluster)
         raise
