@@ -319,6 +319,11 @@ def cmd_speak(args) -> int:
         for v in voices():
             print(f"{(v.languages or ('',))[0]:16s} {v.identifier:28s} {v.name}")
         return 0
+    missing = [name for name, given in (("face", args.face), ("--out", args.out)) if not given]
+    if missing:
+        print(f"face-studio speak: error: the following arguments are required: {', '.join(missing)}",
+              file=sys.stderr)
+        return EXIT_USAGE
     if {Path(str(o)).suffix.lower() for o in args.out} & {".mp4", ".gif"}:
         _draws(args.size, antialias=False)
     from .jobs import speak
@@ -512,11 +517,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="4x multisampled frames: smoother edges, about half the speed")
 
     p = command("speak", cmd_speak, "a face saying a text: video with sound, FAP track, animated GLB")
-    _face(p)
+    # FACE and --out are checked by cmd_speak: --list-voices needs neither
+    p.add_argument("face", nargs="?", help="an FDP file (.fdp.json) from any generator")
     p.add_argument("text", nargs="?", help="what to say (UTF-8); or --text-file")
     p.add_argument("--text-file", help="read the text from a UTF-8 file ('-': standard input)")
     _out(p, "clip.mp4 (H.264 + AAC), clip.gif, speech.wav, track.fap or clip.glb; repeat for several",
-         action="append")
+         action="append", required=False)
     p.add_argument("--voice", default="en-us", help="espeak-ng voice: a language code (en-us, de, fr, ...)")
     p.add_argument("--rate", type=_number, default=175, help="words per minute (default 175)")
     p.add_argument("--expression", default=None, help="held while speaking, name:intensity 0..63 (e.g. joy:30)")
@@ -571,6 +577,9 @@ def main(argv: list[str] | None = None) -> int:
     except StudioError as exc:
         print(f"face-studio: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # the reader of the output left (``| head``): not the command's failure
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # (what is still buffered goes nowhere)
+        return 141  # as a Unix tool stopped by SIGPIPE
     except OSError as exc:  # e.g. the disk filled up mid-run: nothing partial is left behind
         where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
         print(f"face-studio: error: cannot write{where}: {exc.strerror or exc}", file=sys.stderr)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,8 @@ from studio.formats.face_files import write_face_files
 from studio.formats.face_files import read_face
 
 from test_speech import needs_espeak
+
+ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = [needs_espeak, pytest.mark.render]
 
@@ -86,6 +90,25 @@ def test_speak_text_that_is_not_utf8(capsys, tmp_path, face_file):
 def test_speak_lists_voices(capsys, face_file):
     code, out, _ = run(capsys, "speak", face_file, "--out", "x.mp4", "--list-voices")
     assert code == 0 and "gmw/en-US" in out and len(out.splitlines()) > 50
+    # the list needs no face and no output
+    code, alone, _ = run(capsys, "speak", "--list-voices")
+    assert code == 0 and alone == out
+
+
+@pytest.mark.parametrize("words, missing", [((), "face, --out"), (("f.fdp.json", "hi"), "--out")])
+def test_speak_without_face_or_out_is_a_usage_error(capsys, tmp_path, words, missing):
+    code, _, err = run(capsys, "speak", *words)
+    assert code == 2 and err.strip() == f"face-studio speak: error: the following arguments are required: {missing}"
+
+
+def test_a_reader_that_leaves_is_not_an_error():
+    """``face-studio speak --list-voices | head -1``: the command stops quietly with
+    SIGPIPE's status, as Unix tools do (here the reader is gone before the list is written)."""
+    proc = subprocess.Popen([sys.executable, "-m", "studio.cli", "speak", "--list-voices"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141 and err == b""
 
 
 @pytest.mark.slow
