@@ -279,6 +279,9 @@ def cmd_gallery(args) -> int:
     # the checkout's gallery/ also holds the app's screenshots: its pictures
     # are replaced by name there (they are the project's, in git)
     out = Path(args.out) if args.out else data_root() / "gallery"
+    if not args.out:  # the project's own pictures, in git: say so before replacing them
+        print(f"face-studio: gallery: replacing the pictures of the checkout's gallery {out} by name (the other "
+              "files there stay); --out DIR writes them elsewhere", file=sys.stderr, flush=True)
     files = gallery.run(_studio(), gallery.GalleryRequest(out, force=args.force or not args.out))
     print("wrote " + ", ".join(str(p) for p in files))
     return 0

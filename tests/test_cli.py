@@ -197,6 +197,18 @@ def test_info(capsys):
     assert code == 0 and "84" in stdout and "ES0 64.75" in stdout
 
 
+def test_gallery_says_it_replaces_the_checkouts_pictures(capsys, monkeypatch):
+    from studio.base.paths import data_root
+    from studio.jobs import gallery
+
+    asked = []
+    monkeypatch.setattr(gallery, "run", lambda studio, request: asked.append(request) or [])
+    monkeypatch.setattr(cli, "_studio", lambda: None)
+    code, _, stderr = run_cli(capsys, "gallery")
+    assert code == 0 and asked[0].out == data_root() / "gallery" and asked[0].force
+    assert f"replacing the pictures of the checkout's gallery {data_root() / 'gallery'} by name" in stderr
+
+
 @pytest.mark.slow
 def test_gallery(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "gallery", "--out", str(tmp_path / "g"))
