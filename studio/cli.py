@@ -352,7 +352,20 @@ def cmd_speak(args) -> int:
 def cmd_fit_muscles(args) -> int:
     from .jobs import fit_muscles
 
-    result = fit_muscles.run(_studio(), write=args.write)
+    bar = None
+
+    def progress(done: int, total: int, au: str) -> None:  # several minutes: show the units go by
+        nonlocal bar
+        if bar is None:
+            bar = _bar("action units", "unit")(total)
+        bar.set_postfix_str(au, refresh=False)
+        bar.update(done - bar.n)
+
+    try:
+        result = fit_muscles.run(_studio(), write=args.write, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
     print(result.table)
     if result.written is not None:
         print(f"wrote {result.written}")

@@ -225,3 +225,17 @@ def test_edges_of_is_every_undirected_edge_once_in_order():
         got = edges_of(tris)
         assert got.dtype == tris.dtype and [tuple(e) for e in got.tolist()] == want
     assert edges_of(np.zeros((0, 3), dtype=np.int32)).shape == (0, 2)
+
+
+@pytest.mark.slow
+def test_the_muscle_fit_reports_each_unit_as_it_goes(studio, monkeypatch):
+    """``face-studio fit-muscles`` runs for minutes: its job calls back after every unit."""
+    from studio.animation import fit
+    from studio.jobs import fit_muscles
+
+    units = fit.load_action_units()[:2]
+    monkeypatch.setattr(fit, "load_action_units", lambda: units)
+    seen = []
+    run = fit_muscles.run(studio, progress=lambda done, total, au: seen.append((done, total, au)))
+    assert seen == [(0, 2, ""), (1, 2, units[0].au), (2, 2, units[1].au)]
+    assert units[0].au in run.table and run.written is None

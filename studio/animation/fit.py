@@ -158,16 +158,24 @@ class UnitFitter:
         return c, values, res / max(norm, 1e-12)
 
 
-def fit_action_units(rig: FaceRig | None = None) -> list[UnitFit]:
-    """Fit every action unit on the generic face."""
+def fit_action_units(rig: FaceRig | None = None, progress=None) -> list[UnitFit]:
+    """Fit every action unit on the generic face (several minutes).
+
+    ``progress(done, total, au)``, if given, is called as the fit starts
+    (``done`` 0, ``au`` "") and after each unit."""
+    units = load_action_units()
+    if progress is not None:
+        progress(0, len(units), "")
     rig = rig or FaceRig(load_generic_mesh().vertices)
     fitter = UnitFitter(rig)
     fits = []
-    for unit in load_action_units():
+    for unit in units:
         scan = scan_displacement(unit)
         c, joints, res = fitter.fit(scan, unit.joints)
         fits.append(UnitFit(unit=unit, contractions=c, joints=joints, residual=res,
                             scan_peak_mm=float(np.linalg.norm(scan[fitter.face], axis=1).max())))
+        if progress is not None:
+            progress(len(fits), len(units), unit.au)
     return fits
 
 

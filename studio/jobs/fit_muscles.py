@@ -17,11 +17,12 @@ class FitMusclesRun:
     written: Path | None  #: the presets file, when rewritten
 
 
-def run(studio: Studio, write: bool = False) -> FitMusclesRun:
-    """Fit every action unit; with ``write``, replace the presets file atomically."""
+def run(studio: Studio, write: bool = False, progress=None) -> FitMusclesRun:
+    """Fit every action unit; with ``write``, replace the presets file atomically.
+    ``progress(done, total, au)`` after each unit (see :func:`~studio.animation.fit.fit_action_units`)."""
     from ..animation.fit import fit_action_units, fit_table, presets_document
 
-    fits = fit_action_units()
+    fits = fit_action_units(progress=progress)
     path = None
     if write:
         from ..animation.rig import FaceRig
