@@ -68,13 +68,23 @@ def test_expression_mesh_export(capsys, tmp_path, face_file):
     assert len(scene.geometry) >= 6
 
 
-@pytest.mark.slow
+def _loading_refused(monkeypatch):
+    """Bad arguments are reported before the face and its rig load (they took 2 s)."""
+    from studio.jobs import pose
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the face was loaded before its arguments were checked")
+
+    monkeypatch.setattr(pose, "read_face", refuse)
+
+
 @pytest.mark.parametrize("args, message", [
     (("rage",), "unknown expression 'rage'"),
     (("joy", "--intensity", "70"), "intensity must be 0..63"),
     (("joy", "--intensity", "nan"), "intensity"),
 ])
-def test_expression_bad_arguments(capsys, tmp_path, face_file, args, message):
+def test_expression_bad_arguments(capsys, tmp_path, face_file, args, message, monkeypatch):
+    _loading_refused(monkeypatch)
     code, _, err = run_cli(capsys, "expression", face_file, *args, "--out", tmp_path / "x.png")
     assert code == 2 and message in err and err.count("\n") == 1
     assert not list(tmp_path.iterdir())
@@ -249,13 +259,13 @@ def test_viseme_by_number_and_by_phoneme(capsys, tmp_path, face_file):
     assert code == 0 and (tmp_path / "p.obj").exists()
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (("ZZ",), "unknown viseme 'ZZ'; give 1..14 or a phoneme: p b m"),
     (("15",), "unknown viseme '15'"),
     (("A:", "--amount", "2"), "amount must be 0..1"),
 ])
-def test_viseme_bad_arguments(capsys, tmp_path, face_file, args, message):
+def test_viseme_bad_arguments(capsys, tmp_path, face_file, args, message, monkeypatch):
+    _loading_refused(monkeypatch)
     code, _, err = run_cli(capsys, "viseme", face_file, *args, "--out", tmp_path / "x.png")
     assert code == 2 and message in err and err.count("\n") == 1
     assert not list(tmp_path.iterdir())

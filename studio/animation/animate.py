@@ -34,8 +34,7 @@ class FaceAnimator:
 
     def expression_state(self, name: str, intensity: float = 63) -> RigState:
         """The state of one basic expression at an MPEG-4 intensity (0..63)."""
-        number = expression_number(name)
-        level = _level(intensity, "intensity", 63.0, "MPEG-4 expression intensity")
+        number, level = check_expression(name, intensity)
         frame = FapFrame.neutral()
         frame.expression = (number, int(round(level)), 0, 0)
         return self.faps.state(frame)
@@ -57,8 +56,7 @@ class FaceAnimator:
 
         ``viseme`` is its number (1-14) or one of its phonemes ("p", "A:", ...).
         """
-        number = viseme if isinstance(viseme, (int, np.integer)) and 1 <= viseme <= 14 else viseme_number(viseme)
-        level = _level(amount, "amount", 1.0, "a fraction of the viseme")
+        number, level = check_viseme(viseme, amount)
         frame = FapFrame.neutral()
         frame.viseme = (int(number), 0, int(round(63 * level)))
         return self.rig.deform(self.faps.state(frame))
@@ -91,6 +89,19 @@ class FaceAnimator:
         from .trajectory import TrajectorySolver
 
         yield from TrajectorySolver(self.faps, trajectory).states()
+
+
+def check_expression(name: str, intensity: float = 63) -> tuple[int, float]:
+    """An expression's number (1-6) and intensity (0..63), or a StudioError naming
+    the bad one (a front end checks them before it loads the face)."""
+    return expression_number(name), _level(intensity, "intensity", 63.0, "MPEG-4 expression intensity")
+
+
+def check_viseme(viseme, amount: float = 1.0) -> tuple[int, float]:
+    """A viseme's number (1-14; given as a number or one of its phonemes) and
+    amount (0..1), or a StudioError naming the bad one."""
+    number = viseme if isinstance(viseme, (int, np.integer)) and 1 <= viseme <= 14 else viseme_number(viseme)
+    return int(number), _level(amount, "amount", 1.0, "a fraction of the viseme")
 
 
 def _level(value, name: str, top: float, meaning: str) -> float:

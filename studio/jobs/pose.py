@@ -55,6 +55,12 @@ def run(studio: Studio, request: ExpressionRequest | VisemeRequest) -> Path:
     Path
         The file written (an OBJ's ``.mtl`` is beside it).
     """
+    from ..animation.animate import check_expression, check_viseme
+
+    if isinstance(request, ExpressionRequest):  # before the face and its rig load (2 s)
+        check_expression(request.name, request.intensity)
+    else:
+        check_viseme(request.viseme, request.amount)
     targets = _check_pose_output(request.out, request.force)
     size = check_size(request.size)
     face = read_face(request.face, studio.context)
