@@ -36,6 +36,17 @@ def _front_src(page) -> str:
     return page.evaluate("() => window.__preview.src")
 
 
+def test_the_app_asks_nothing_of_other_hosts(context, app_url):
+    """Offline use: every request of the first page (its icon included) goes to the app's own server."""
+    hosts = set()
+    context.on("request", lambda request: hosts.add(request.url.split("/")[2] if "://" in request.url else ""))
+    page = open_page(context, app_url)
+    page.wait_for_timeout(1500)  # the favicon and late assets
+    icon = page.evaluate("() => [...document.querySelectorAll('link[rel~=icon]')].map(l => l.href)")
+    assert icon and all(href.startswith(app_url) or href.startswith("data:") for href in icon), icon
+    assert hosts <= {app_url.split("/")[2], ""}, hosts
+
+
 def test_moving_a_slider_changes_the_preview_and_the_3d_view(context, app_url, tmp_path):
     page = open_page(context, f"{app_url}/identikit")
     before_src, before_view = _front_src(page), viewer_state(page)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import streamlit as st
+from PIL import Image
 
 
 @st.cache_resource(show_spinner=False)
@@ -24,7 +26,9 @@ if "--render-helper" in sys.argv[1:]:
 from studio.app import state  # noqa: E402 - after the helper started
 from studio.app.views import PAGES  # noqa: E402
 
-st.set_page_config(page_title="Face Studio", page_icon=":material/face:", layout="wide")
+# a shipped picture (scripts/app_icon.py): a ":material/...:" page icon is fetched from fonts.gstatic.com
+st.set_page_config(page_title="Face Studio", page_icon=Image.open(Path(__file__).with_name("icon.png")),
+                   layout="wide")
 
 
 navigation = st.navigation([st.Page(p.show, title=p.title, url_path=p.url_path, icon=p.icon,
