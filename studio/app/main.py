@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import base64
 import sys
 from pathlib import Path
 
 import streamlit as st
-from PIL import Image
 
 
 @st.cache_resource(show_spinner=False)
@@ -26,9 +26,11 @@ if "--render-helper" in sys.argv[1:]:
 from studio.app import state  # noqa: E402 - after the helper started
 from studio.app.views import PAGES  # noqa: E402
 
-# a shipped picture (scripts/app_icon.py): a ":material/...:" page icon is fetched from fonts.gstatic.com
-st.set_page_config(page_title="Face Studio", page_icon=Image.open(Path(__file__).with_name("icon.png")),
-                   layout="wide")
+# a shipped picture (scripts/app_icon.py; a ":material/...:" page icon is fetched from fonts.gstatic.com),
+# as a data URL, which Streamlit hands to the browser as it is (given as an image it is a media file of
+# each run, and with it the photo page's landmark-upload error did not show: tests/test_app_bad_uploads.py)
+_ICON = "data:image/png;base64," + base64.b64encode(Path(__file__).with_name("icon.png").read_bytes()).decode()
+st.set_page_config(page_title="Face Studio", page_icon=_ICON, layout="wide")
 
 
 navigation = st.navigation([st.Page(p.show, title=p.title, url_path=p.url_path, icon=p.icon,
