@@ -51,14 +51,14 @@ class CrowdPlan:
     measures: np.ndarray  #: (N, m) float, every measure of rules/measures.toml (NaN without ranges)
     measure_names: tuple[str, ...]
     tried: int  #: candidates scored (whole batches)
-    closest: float = float("nan")  #: smallest distance between two faces (NaN: not checked, min_distance 0)
+    closest: float | None = None  #: smallest distance between two faces (None: not checked, min_distance 0)
 
     def __len__(self) -> int:
         return len(self.candidates)
 
-    def closest_pair(self) -> float:
+    def closest_pair(self) -> float | None:
         """Smallest Mahalanobis distance between two faces of the crowd
-        (as found while planning; NaN when no minimum distance was asked)."""
+        (as found while planning; None when no minimum distance was asked)."""
         return self.closest
 
 
@@ -224,4 +224,4 @@ def plan_crowd(studio, count: int, seed: int = 0, sigma: float = 3.0, min_distan
                           f"(min distance {min_distance:g}, ranges {ranges or 'none'}): widen them")
     return CrowdPlan(seed, sigma, min_distance, ranges, np.array(chosen_idx, dtype=np.int64),
                      np.concatenate(chosen_scores), np.concatenate(chosen_measures), names, start,
-                     accepted.closest if min_distance > 0 else float("nan"))
+                     accepted.closest if min_distance > 0 else None)

@@ -299,7 +299,7 @@ def run_crowd(studio, out, count: int, seed: int = 0, sigma: float = 3.0, min_di
     finally:
         lock.close()
         _close(client, cluster)
-    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, _checked(plan.closest_pair()), plan_s,
+    return CrowdRun(out, count, len(todo), len(jobs) - len(todo), manifest, plan.closest_pair(), plan_s,
                     startup_s, making_s)
 
 
@@ -403,8 +403,3 @@ def run(studio, request: CrowdRequest, progress=None) -> CrowdRun:
     r = request
     return run_crowd(studio, r.out, r.count, r.seed, r.sigma, r.min_distance, dict(r.ranges), r.formats, r.scheduler,
                      r.workers, r.shard_size, progress=progress, force=r.force)
-
-
-def _checked(closest: float) -> float | None:
-    """The plan's closest pair, None where it was not checked (NaN: no minimum distance asked)."""
-    return None if np.isnan(closest) else closest
