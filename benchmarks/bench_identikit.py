@@ -8,8 +8,10 @@ Figures:
 
 - accuracy: seeded random requests of 1-5 sliders (each by position, uniform
   in 2..98 % of the population's range, or by the value there); how many are
-  met within 2 % of each measure's range, the worst error, and the median
-  Mahalanobis distance of the faces against the database's 90th percentile;
+  met within 2 % of each measure's range, on the FDP set the solver writes and
+  on the calibrated mesh's own feature points (and whether every miss on the
+  mesh is reported), the worst errors, and the median Mahalanobis distance of
+  the faces against the database's 90th percentile;
 - categories: random face_shape and/or chin_shape choices with 0-2 sliders;
   the share of faces classified as chosen;
 - latency: "slider change -> new calibrated mesh", i.e. ``Studio.identikit``
@@ -65,11 +67,14 @@ def timed_solve(space, request, times: list[float]):
     return result
 
 
-def accuracy(space, rng, n: int, solve_times: list[float]) -> list[tuple]:
-    """Random slider requests: rows of (figure, measured, target, ratio)."""
-    from studio.generators.identikit import check_request
+def accuracy(studio, space, rng, n: int, solve_times: list[float]) -> list[tuple]:
+    """Random slider requests, measured on the FDP set the solver writes and on the
+    calibrated mesh's own feature points: rows of (figure, measured, target, ratio)."""
+    from studio.generators.identikit import check_on_mesh, check_request
 
     met, worst, distances, reported = 0, 0.0, [], 0
+    mesh_met, mesh_worst, silent, told = 0, 0.0, 0, 0
+    fdps = studio.feature_points
     for _ in range(n):
         positions, values = random_sliders(space, rng, int(rng.integers(1, 6)))
         request = check_request(space, values, positions)
@@ -79,12 +84,24 @@ def accuracy(space, rng, n: int, solve_times: list[float]) -> list[tuple]:
         reported += result.ok
         worst = max(worst, max(errors))
         distances.append(result.mahalanobis)
+        # the head the user gets: its feature points, and what the identikit reports of them
+        on_mesh = fdps.positions(studio.calibrator.calibrate(result.points).vertices)
+        mesh_errors = {k: abs(float(space.measure(on_mesh, k)) - v) / space.range(k) for k, v in request.values.items()}
+        unmet = {u.name for u in check_on_mesh(space, request, on_mesh)}
+        mesh_met += max(mesh_errors.values()) <= ACCURACY
+        mesh_worst = max(mesh_worst, max(mesh_errors.values()))
+        silent += any(e > ACCURACY and k not in unmet for k, e in mesh_errors.items())
+        told += bool(unmet)
     median, p90 = float(np.median(distances)), float(np.percentile(space.database_mahalanobis, 90))
     return [
-        (f"requests met within {ACCURACY:.0%} of range", f"{met} / {n}", f"{n} / {n}", f"{met / n:.2f}"),
+        (f"requests met within {ACCURACY:.0%} of range (FDP set)", f"{met} / {n}", f"{n} / {n}", f"{met / n:.2f}"),
         ("requests the solver reports fully met", f"{reported} / {n}", "-", "-"),
-        ("worst slider error (% of range)", f"{100 * worst:.2g} %", f"<= {100 * ACCURACY:.0f} %",
+        ("worst slider error (% of range, FDP set)", f"{100 * worst:.2g} %", f"<= {100 * ACCURACY:.0f} %",
          f"{worst / ACCURACY:.3f}"),
+        (f"requests met within {ACCURACY:.0%} on the calibrated mesh", f"{mesh_met} / {n}", "-", "-"),
+        ("  the others reported unmet, with the mesh's value", f"{told} / {n - mesh_met}", "all", "-"),
+        ("  misses on the mesh not reported", f"{silent}", "0", "-"),
+        ("worst slider error on the calibrated mesh (% of range)", f"{100 * mesh_worst:.2g} %", "-", "-"),
         ("median Mahalanobis of the faces", f"{median:.2f}", f"<= {p90:.2f}", f"{median / p90:.2f}"),
     ]
 
@@ -177,7 +194,7 @@ def main() -> None:
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(args.seed)
     solve_times: list[float] = []
-    rows = accuracy(space, rng, args.requests, solve_times)
+    rows = accuracy(studio, space, rng, args.requests, solve_times)
     rows += categories(space, rng, args.trials, solve_times)
     rows += latency(studio, space, rng, args.changes, drag=True)
     rows += latency(studio, space, rng, args.changes, drag=False)

@@ -171,8 +171,9 @@ def cmd_identikit(args) -> int:
     p = result.face.provenance
     for miss in p.unmet:
         _warn(f"not met: {miss.request}: wanted {miss.wanted}, got {miss.got}")
-    print(f"identikit face ({p.source}): {p.requests - len(p.unmet)} of {p.requests} requests met, Mahalanobis "
-          f"distance {result.face.mahalanobis:.2f}; wrote {len(result.files)} files to {args.out}")
+    print(f"identikit face ({p.source}): {p.requests - len(p.unmet)} of {p.requests} requests met on the calibrated "
+          f"mesh, Mahalanobis distance {result.face.mahalanobis:.2f}; wrote {len(result.files)} "
+          f"file{'' if len(result.files) == 1 else 's'} to {args.out}")
     return 0
 
 

@@ -151,6 +151,14 @@ class Face:
         """A new face with some fields changed (nothing cached is carried over)."""
         return dataclasses.replace(self, **changes)
 
+    def with_provenance(self, provenance: Provenance) -> "Face":
+        """The same face with another provenance record; its calibrated head carries
+        over (the same FDP set, so the same head)."""
+        face = dataclasses.replace(self, provenance=provenance)
+        if "calibration" in self.__dict__:
+            face.__dict__["calibration"] = self.__dict__["calibration"]
+        return face
+
     @cached_property
     def calibration(self) -> CalibrationResult:
         """The calibrated generic face (computed once)."""

@@ -20,7 +20,7 @@ from .base.threads import one_blas_thread
 from .calibration.calibrate import Calibrator
 from .calibration.rigid import RigidPart
 from .face import Face, FaceContext
-from .generators.identikit import IdentikitSpace, check_request, solve_identikit
+from .generators.identikit import IdentikitSpace, check_on_mesh, check_request, solve_identikit
 from .generators.identikit_rules import IdentikitRules, load_identikit_rules
 from .generators.provenance import (CaricatureProvenance, IdentikitProvenance, Provenance, RandomProvenance, Unmet,
                                     frozen_mapping)
@@ -160,17 +160,21 @@ class Studio:
         Returns
         -------
         Face
-            ``face.provenance.unmet`` lists the requests it could not meet
-            (empty when all are met), each with by how much.
+            ``face.provenance.unmet`` lists the requests its calibrated mesh
+            does not meet (empty when all are met), each with the value the
+            mesh has and by how much.
         """
         space = self.identikit_space
         request = check_request(space, values, positions, categories)
         result = solve_identikit(space, request)
+        face = self.face_from_fdps(result.points, name=name, appearance=appearance)
+        # what the user gets is the calibrated head: the requests are checked on its feature points
+        on_mesh = check_on_mesh(space, request, self.feature_points.positions(face.vertices))
         provenance = IdentikitProvenance(
             values=frozen_mapping({k: round(v, 4) for k, v in request.values.items()}),
             categories=frozen_mapping(request.categories), source=result.source,
-            unmet=tuple(Unmet(u.name, u.wanted, u.got, round(u.off_by, 4), u.unit) for u in result.unmet))
-        return self.face_from_fdps(result.points, provenance, name=name, appearance=appearance)
+            unmet=tuple(Unmet(u.name, u.wanted, u.got, round(u.off_by, 4), u.unit) for u in on_mesh))
+        return face.with_provenance(provenance)
 
     def identikit_table(self) -> str:
         """The identikit's sliders (population range, median), shapes and looks, as text."""

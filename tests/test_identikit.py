@@ -15,8 +15,9 @@ import pytest
 
 from studio import cli
 from studio.base.errors import DataFileError, StudioError
-from studio.generators.identikit import (IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_SLIDER_TOLERANCE, IdentikitRequest,
-                                         IdentikitSpace, check_request, solve_identikit)
+from studio.generators.identikit import (IDENTIKIT_MAX_MAHALANOBIS, IDENTIKIT_MESH_TOLERANCE,
+                                         IDENTIKIT_SLIDER_TOLERANCE, IdentikitRequest, IdentikitSpace,
+                                         check_on_mesh, check_request, solve_identikit)
 from studio.generators.identikit_rules import load_identikit_rules, parse_identikit_rules
 from studio.formats.fdp_file import read_fdp_file, write_fdp_file
 from studio.generic.painting import appearance_colors
@@ -45,6 +46,12 @@ def run_cli(capsys, *args):
     code = cli.main(list(args))
     out = capsys.readouterr()
     return code, out.out, out.err
+
+
+def without_cache_notes(err: str) -> str:
+    """Standard error without the cache's one-time "building ... once" lines (which
+    depend on what earlier tests built)."""
+    return "".join(line for line in err.splitlines(keepends=True) if " once" not in line or "building" not in line)
 
 
 def position_of(space: IdentikitSpace, points: np.ndarray, name: str) -> float:
@@ -124,6 +131,9 @@ def _set(path: tuple, value):
      r"descriptor face_shape: needs two or more choices"),
     (lambda doc: _descriptor(doc, "face_shape").update(name="skin_tone"), r"appearance names"),
     (lambda doc: doc.pop("appearance"), r"missing \[appearance\] table"),
+    (_set(("guard", 0, "formula"), "dy('8.1', '99.9')"), r"guard mouth_height"),
+    (_set(("guard", 1, "name"), "mouth_height"), r"guard #2: 'mouth_height' must be a new snake_case name"),
+    (_set(("guard", 0, "min"), "5 mm"), r"guard #1"),
     (_set(("appearance", "default_skin_tone"), "green"), r"defaults must be among the listed choices"),
     (_set(("appearance", "default_eye_color"), "violet"), r"defaults must be among the listed choices"),
     (lambda doc: doc["appearance"]["skin_tone"][0].update(color=[0.9, 1.4, 0.5]),
@@ -217,6 +227,45 @@ def test_random_requests_are_met_by_plausible_faces(space, rng):
 
 
 @pytest.mark.slow
+def test_requests_are_checked_on_the_calibrated_mesh(studio, space):
+    """What the identikit reports is what its calibrated head measures: each slider is met
+    there within the mesh tolerance or reported unmet with the mesh's value (seeded
+    requests of 2-4 sliders; benchmarks/bench_identikit.py runs 200)."""
+    rng = np.random.default_rng(20261224)
+    for trial in range(12):
+        names = [str(n) for n in rng.choice(space.rules.slider_names, size=int(rng.integers(2, 5)), replace=False)]
+        positions = {n: float(rng.uniform(2.0, 98.0)) for n in names}
+        face = studio.identikit(positions=positions)
+        on_mesh = studio.feature_points.positions(face.vertices)
+        reported = {u.request: u for u in face.provenance.unmet}
+        for name, p in positions.items():
+            got = float(space.measure(on_mesh, name))
+            error = abs(got - space.value_at(name, p)) / space.range(name)
+            if name in reported:
+                assert reported[name].got == f"{got:.2f} mm" and error > IDENTIKIT_MESH_TOLERANCE
+            else:
+                assert error <= IDENTIKIT_MESH_TOLERANCE, f"trial {trial} {positions}: {name} off by {error:.1%}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("positions", [
+    {"face_length": 11.0, "chin_length": 69.0},  # met with crossed closed lips: the calibration gave way 9.9 mm
+    {"face_length": 10.0, "chin_length": 94.3},  # met with lips 1.2 and 1.9 mm tall: 16 mm
+])
+def test_a_long_chin_on_a_short_face_keeps_its_mouth(studio, space, positions):
+    face = studio.identikit(positions=positions)
+    for guard in space.rules.guards:  # the lips keep a height the calibration can carry
+        assert float(guard.formula.evaluate(face.fdps)) >= guard.minimum - 1e-3, guard.name
+    calibration = face.calibration
+    assert calibration.folds_left == 0
+    assert calibration.max_error_mm <= 3.0  # the inner-lip points give way by what they cross, no more
+    assert np.median(calibration.fdp_error_mm) <= 0.01
+    on_mesh = studio.feature_points.positions(face.vertices)
+    assert check_on_mesh(space, check_request(space, positions=positions), on_mesh) == ()
+    assert face.provenance.unmet == ()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("face_shape, chin_shape", list(itertools.product(FACE_SHAPES, CHIN_SHAPES)))
 def test_every_shape_combination_is_met(studio, space, face_shape, chin_shape):
     face = studio.identikit(categories={"face_shape": face_shape, "chin_shape": chin_shape})
@@ -243,16 +292,17 @@ def test_contradictory_requests_give_a_face_and_say_what_is_unmet(studio, space)
     unmet = [u.to_dict() for u in face.provenance.unmet]
     assert unmet, "these requests cannot all be met"
     assert len(unmet) < len(CONTRADICTION)  # the rest are met
+    on_mesh = studio.feature_points.positions(face.vertices)  # what is reported: the calibrated head
     for miss in unmet:
         name = miss["request"]
         assert name in CONTRADICTION and miss["unit"] == "mm"
-        got = float(space.measure(face.fdps, name))
+        got = float(space.measure(on_mesh, name))
         wanted = space.value_at(name, CONTRADICTION[name])
-        assert miss["off_by"] > IDENTIKIT_SLIDER_TOLERANCE * space.range(name)
+        assert miss["off_by"] > IDENTIKIT_MESH_TOLERANCE * space.range(name)
         assert miss["off_by"] == pytest.approx(abs(got - wanted), abs=1e-3)
         assert miss["got"] == f"{got:.2f} mm" and miss["wanted"] == f"{wanted:.2f} mm"
     for name in set(CONTRADICTION) - {m["request"] for m in unmet}:
-        assert position_of(space, face.fdps, name) == pytest.approx(CONTRADICTION[name], abs=100 * ACCURACY)
+        assert position_of(space, on_mesh, name) == pytest.approx(CONTRADICTION[name], abs=100 * ACCURACY)
     # the calibrated head is fine too
     assert np.isfinite(face.vertices).all()
 
@@ -444,7 +494,7 @@ def test_cli_identikit_writes_a_face(capsys, tmp_path, space):
     code, stdout, err = run_cli(capsys, "identikit", "--set", "nose_length=70%", "--set", "face_shape=oval",
                                 "--set", "skin_tone=tan", "--formats", NO_RENDER, "--out", str(out))
     assert code == 0, err
-    assert "2 of 2 requests met" in stdout and err == ""
+    assert "2 of 2 requests met on the calibrated mesh" in stdout and without_cache_notes(err) == ""
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == sorted(
         f"identikit.{ext}" for ext in ("fdp.json", "obj", "mtl", "glb", "ply"))
     doc = read_fdp_file(out / "identikit.fdp.json")

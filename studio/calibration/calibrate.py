@@ -30,7 +30,7 @@ from .clearance import Clearance
 from .rbf import two_pass_operator
 from .rigid import RigidPart, load_rigid_parts, place_rigid_parts
 from .statistical import IdentityFitter
-from .untangle import Untangler, relax_towards
+from .untangle import LOOSE_UNTANGLE_RADII_MM, Untangler, relax_towards
 
 log = logging.getLogger(__name__)
 
@@ -144,6 +144,17 @@ class Calibrator:
         return Untangler(self.mesh.n_vertices, tris[skin], fixed, self.mesh.vertices)
 
     @cached_property
+    def loose_untangler(self) -> Untangler:
+        """Unfolding that may move the feature points too (rigid parts fixed): for
+        folds between feature points that cross (closed lips whose inner points
+        swap front and back), where the points give way by about the crossing."""
+        fixed = np.zeros(self.mesh.n_vertices, dtype=bool)
+        for part in self.parts:
+            fixed[part.vertices] = True
+        u = self.untangler
+        return Untangler(self.mesh.n_vertices, u.triangles, fixed, self.mesh.vertices)
+
+    @cached_property
     def clearance(self) -> Clearance:
         """Measure and removal of skin inside the rigid parts."""
         return Clearance(self.mesh, self.parts)
@@ -250,7 +261,8 @@ class Calibrator:
             a rigid pose is estimated (see :mod:`.statistical`).
         fold_reference : (V, 3) float, optional
             A fold-free mesh of a nearby face in the same frame (a caricature's
-            source): where unfolding fails, the mesh blends back to it around
+            source): where unfolding fails, even with the feature points free
+            to give way, the mesh blends back to it around
             the folds (:func:`.untangle.relax_towards`), so the feature points
             there give way rather than the skin folding. Without one (or if
             folds remain) the generic face, posed, serves.
@@ -281,6 +293,17 @@ class Calibrator:
         vertices, depth = self.clearance(vertices)
         cleared = vertices
         vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
+        if folds:
+            # First the same face (as cleared, before the strict unfolding) unfolded with its
+            # feature points free: they give way by about as much as they cross (0.4 mm for an
+            # identikit face whose closed lips crossed, where blending to the generic face gave
+            # way 10 mm).
+            loose, folds = self.loose_untangler(cleared, fit.rotation, fit.translation, LOOSE_UNTANGLE_RADII_MM)
+            if not folds:
+                vertices, depth = self.clearance(loose)
+                cleared = vertices
+                if vertices is not loose:
+                    vertices, folds = self.untangler(vertices, fit.rotation, fit.translation)
         if folds:
             # last resorts, in turn: the given fold-free face, then the generic face itself (posed),
             # which is fold-free by definition; each only around the folds

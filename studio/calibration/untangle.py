@@ -23,6 +23,12 @@ from scipy.spatial import cKDTree
 #: Unfolding of flipped triangles: the smoothing radii (mm) tried in turn
 #: around each fold.
 UNTANGLE_RADII_MM = (0.75, 1.5, 3.0, 6.0)
+#: The radii when the feature points may give way too (the calibration's first
+#: fallback): wider, since the folds are then where feature points crowd or
+#: cross. An identikit face with its closed lips squashed to 5.5 mm kept 10
+#: folds up to 6 mm and none at 12 mm, its inner-lip points giving way 2.6 mm
+#: (blending to the generic face instead gave way 15 mm).
+LOOSE_UNTANGLE_RADII_MM = (0.75, 1.5, 3.0, 6.0, 9.0, 12.0)
 #: Where even that leaves folds and a fold-free version of the face exists (a
 #: caricature's source), the mesh blends back to it around each fold: a
 #: Gaussian of this radius (mm), halfway per round, at most this many rounds.

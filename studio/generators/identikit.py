@@ -4,8 +4,9 @@ category choices (Rudomin et al. §3.6).
 A face is ``mean + P (sigma * z)`` in the statistical FDP model; its
 Mahalanobis distance is ``|z|``. A request fixes some measures (equalities)
 and some categories (nearest-prototype rules, linear inequalities in the
-standardised ratios); the solver minimises ``|z|^2`` subject to them (SLSQP,
-constraint Jacobians by batched finite differences). When the requests
+standardised ratios); the solver minimises ``|z|^2`` subject to them, with
+every measure the request leaves free kept near the population's range and
+the anatomical guards of the rules kept (SLSQP, constraint Jacobians by batched finite differences). When the requests
 cannot all be met — they contradict each other, or only an implausible face
 (beyond IDENTIKIT_MAX_MAHALANOBIS) would meet them — it drops the request it
 misses most and solves the rest exactly, and compares that with the paper's
@@ -30,8 +31,14 @@ from .identikit_rules import Descriptor, IdentikitRules
 
 log = logging.getLogger(__name__)
 
-#: A slider request counts as met within this fraction of its population range.
+#: A slider request counts as met within this fraction of its population range
+#: by the solver, on the FDP set it writes.
 IDENTIKIT_SLIDER_TOLERANCE = 0.005
+#: ... and on the calibrated mesh's own feature points, which is what the user
+#: gets and what the identikit reports: the calibration meets the FDP set to
+#: 0.1 mm, but where folds make the feature points give way (crowded or crossing
+#: lips) a measure can move by 1-2 % of its range.
+IDENTIKIT_MESH_TOLERANCE = 0.02
 #: Standardised PCA scores are bounded to ±this in the identikit solve (a face
 #: beyond it is no longer plausible, whatever it was asked to be).
 IDENTIKIT_Z_LIMIT = 4.0
@@ -55,6 +62,14 @@ IDENTIKIT_FD_STEP = 1e-4
 #: Weight of the squared (range-scaled) misses in the softened solve, against
 #: 1/2 |z|^2: a miss of 1 % of a range costs as much as about 1.4 SD.
 IDENTIKIT_SOFT_WEIGHT = 1e4
+#: Every slider measure a request leaves free stays within the population's
+#: range widened by this share of it on each side. The PCA model is linear, so
+#: without it a long chin on a short face was met by lips 1.8 mm thick in all
+#: (the database's thinnest are 9.2 mm), which no calibration can carry.
+IDENTIKIT_RANGE_MARGIN = 0.1
+#: The anatomical guards' residuals (mm) are divided by this, to be of the
+#: range-scaled constraints' size.
+IDENTIKIT_GUARD_SCALE_MM = 10.0
 
 
 @dataclass(frozen=True)
@@ -224,7 +239,14 @@ def _residuals(space: IdentikitSpace, request: IdentikitRequest):
         got = np.stack([np.broadcast_to(space.measure(p, n), z.shape[:-1]) for n in names], axis=-1)
         return (got - targets) / scales
 
+    free = [n for n in space.rules.slider_names if n not in request.values]
+    low = np.array([space.low[n] - IDENTIKIT_RANGE_MARGIN * space.range(n) for n in free])
+    high = np.array([space.high[n] + IDENTIKIT_RANGE_MARGIN * space.range(n) for n in free])
+    free_scales = np.array([space.range(n) for n in free])
+
     def ineq(z):
+        """The categories' constraints first (as :func:`_misses` reads them), then the free
+        measures' ranges and the anatomical guards."""
         p = space.points_of(z)
         out = []
         for d, choice in wanted:
@@ -233,6 +255,11 @@ def _residuals(space: IdentikitSpace, request: IdentikitRequest):
             f = space.features(p, d)
             d2 = ((f - d.prototypes[d.choice_names.index(choice)]) ** 2).sum(axis=-1)
             out.append((d.radius ** 2 - d2)[..., None])
+        if free:
+            got = np.stack([np.broadcast_to(space.measure(p, n), z.shape[:-1]) for n in free], axis=-1)
+            out += [(got - low) / free_scales, (high - got) / free_scales]
+        for g in space.rules.guards:
+            out.append(((g.formula.evaluate(p) - g.minimum) / IDENTIKIT_GUARD_SCALE_MM)[..., None])
         return np.concatenate(out, axis=-1) if out else np.zeros(z.shape[:-1] + (0,))
 
     return eq, ineq
@@ -246,12 +273,13 @@ def _jacobian(fn, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return values[0], (values[1:] - values[0]).T / IDENTIKIT_FD_STEP
 
 
-def _assess(space: IdentikitSpace, request: IdentikitRequest, points: np.ndarray) -> tuple[Unmet, ...]:
+def _assess(space: IdentikitSpace, request: IdentikitRequest, points: np.ndarray,
+            tolerance: float = IDENTIKIT_SLIDER_TOLERANCE) -> tuple[Unmet, ...]:
     unmet = []
     for name, target in request.values.items():
         got = float(space.measure(points, name))
         unit = space.rules.slider(name).unit
-        if abs(got - target) > IDENTIKIT_SLIDER_TOLERANCE * space.range(name):
+        if abs(got - target) > tolerance * space.range(name):
             unmet.append(Unmet(name, f"{target:.2f} {unit}", f"{got:.2f} {unit}", abs(got - target), unit))
     for name, choice in request.categories.items():
         got = space.label(points, name)
@@ -268,9 +296,7 @@ def _hard_solve(space: IdentikitSpace, request: IdentikitRequest) -> np.ndarray 
     constraints = [{"type": "ineq", "fun": lambda z: np.array([cap - z @ z]), "jac": lambda z: -2.0 * z[None]}]
     if request.values:
         constraints.append({"type": "eq", "fun": lambda z: eq(z[None])[0], "jac": lambda z: _jacobian(eq, z)[1]})
-    if request.categories:
-        constraints.append({"type": "ineq", "fun": lambda z: ineq(z[None])[0],
-                            "jac": lambda z: _jacobian(ineq, z)[1]})
+    constraints.append({"type": "ineq", "fun": lambda z: ineq(z[None])[0], "jac": lambda z: _jacobian(ineq, z)[1]})
     from scipy.optimize import minimize  # (0.13 s to import: only the identikit needs it)
 
     try:
@@ -399,6 +425,25 @@ def solve_identikit(space: IdentikitSpace, request: IdentikitRequest) -> Identik
     scored.sort(key=lambda s: (s[0], s[1]))
     _, _, source, z, points, unmet = scored[0]
     return IdentikitResult(points, z, float(np.linalg.norm(z)), unmet, source)
+
+
+def check_on_mesh(space: IdentikitSpace, request: IdentikitRequest, points: np.ndarray) -> tuple[Unmet, ...]:
+    """The requests a calibrated face does not meet, measured on its own feature points.
+
+    Parameters
+    ----------
+    space : IdentikitSpace
+    request : IdentikitRequest
+    points : (84, 3) float
+        The calibrated mesh's feature points.
+
+    Returns
+    -------
+    tuple of Unmet
+        With the values the mesh has (sliders within ``IDENTIKIT_MESH_TOLERANCE``
+        of their range count as met).
+    """
+    return _assess(space, request, np.asarray(points, dtype=np.float64), IDENTIKIT_MESH_TOLERANCE)
 
 
 def _database_fallback(space: IdentikitSpace, request: IdentikitRequest) -> int:

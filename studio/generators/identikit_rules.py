@@ -1,5 +1,5 @@
 """The identikit rules of ``rules/identikit.toml``: sliders, ratios, categorical
-descriptors and appearance choices (data, validated here once)."""
+descriptors, anatomical guards and appearance choices (data, validated here once)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ _SWATCHES = entries("name", "color")
 FORMAT = DataFormat("face-studio-identikit-rules", 1, "the identikit rules", table(
     slider=entries("measure", "label"),
     ratio=entries("name", "formula", "description"),
+    guard=entries("name", "formula", "min", "description"),
     descriptor=entries("name", "label", "features", "radius",
                        choices=entries("name", "prototype", "description")),
     appearance=table("default_skin_tone", "default_eye_color", "eyebrow_color",
@@ -46,6 +47,16 @@ class Ratio:
 
     name: str
     formula: Formula
+    description: str
+
+
+@dataclass(frozen=True)
+class Guard:
+    """An anatomical limit every identikit face keeps: ``formula >= minimum`` (mm)."""
+
+    name: str
+    formula: Formula
+    minimum: float
     description: str
 
 
@@ -106,6 +117,7 @@ class IdentikitRules:
     ratios: tuple[Ratio, ...]
     descriptors: tuple[Descriptor, ...]
     appearance: AppearanceRules
+    guards: tuple[Guard, ...] = ()
 
     @property
     def slider_names(self) -> tuple[str, ...]:
@@ -186,6 +198,15 @@ def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = f"rules/
             raise DataFileError(f"{label}: {name!r} must be a new snake_case name")
         ratios.append(Ratio(name, parse_formula(require(e, "formula", str, label), fdps.index, f"{where}: ratio {name}",
                                                 names=names), str(e.get("description", ""))))
+    guards = []
+    for k, e in enumerate(doc.get("guard", [])):
+        label = f"{where}: guard #{k + 1}"
+        name = require(e, "name", str, label)
+        if not name.isidentifier() or name in names or name in {g.name for g in guards}:
+            raise DataFileError(f"{label}: {name!r} must be a new snake_case name")
+        guards.append(Guard(name, parse_formula(require(e, "formula", str, label), fdps.index,
+                                                f"{where}: guard {name}", names=names),
+                            float(require(e, "min", (int, float), label)), str(e.get("description", ""))))
     ratio_names = {r.name for r in ratios}
     descriptors = []
     for k, e in enumerate(doc.get("descriptor", [])):
@@ -235,7 +256,7 @@ def parse_identikit_rules(doc: dict, measures: MeasureSet, where: str = f"rules/
     taken = set(slider.measure for slider in sliders) | {d.name for d in descriptors}
     if taken & {"skin_tone", "eye_color", "eyebrow_thickness"}:
         raise DataFileError(f"{where}: skin_tone, eye_color and eyebrow_thickness are appearance names")
-    return IdentikitRules(tuple(sliders), tuple(ratios), tuple(descriptors), appearance)
+    return IdentikitRules(tuple(sliders), tuple(ratios), tuple(descriptors), appearance, tuple(guards))
 
 
 @lru_cache(maxsize=4)
