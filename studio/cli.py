@@ -220,10 +220,12 @@ def cmd_caricature(args) -> int:
     request = caricature.CaricatureRequest(args.face, args.out, args.factor, args.top, args.proportions, args.name,
                                            args.formats, args.size, args.force)
     result = caricature.run(studio, request)
-    made, c = result.face, result.caricature
+    made, c, a = result.face, result.caricature, result.achieved
     print(f"{c.mode} caricature x{c.factor:g} of {args.face}: distinctiveness {np.linalg.norm(c.z_before):.2f} -> "
-          f"{c.distinctiveness:.2f} SD, Mahalanobis {result.source.mahalanobis:.2f} -> {made.mahalanobis:.2f}, "
-          f"{made.calibration.folds_left} flipped triangles, skin inside the eyes or teeth "
+          f"{c.distinctiveness:.2f} SD; on the calibrated heads Mahalanobis {a.mahalanobis_source:.2f} -> "
+          f"{a.mahalanobis_made:.2f} (x{a.growth:.2f}; the pupils, teeth and tongue move rigidly), feature points "
+          f"{a.median_error_mm:.2f} mm (median) and {a.max_error_mm:.2f} mm (max, {a.worst_point}) from the "
+          f"caricature's FDP file, {made.calibration.folds_left} flipped triangles, skin inside the eyes or teeth "
           f"{made.calibration.penetration_mm:.2f} mm; wrote {len(result.files)} files to {args.out}")
     return 0
 

@@ -348,6 +348,17 @@ class Studio:
                                    appearance=face.appearance, texture=face.texture, fold_reference=face)
         return made, c
 
+    def caricature_achieved(self, source: Face, made: Face, factor: float):
+        """What the calibrated heads of a caricature and its source show
+        (:class:`~studio.generators.caricature.CaricatureAchieved`): the growth in
+        Mahalanobis distance on the meshes and how far the caricature's mesh is
+        from its FDP set. Calibrates both faces if they were not yet."""
+        from .generators.caricature import achieved
+
+        fdps = self.feature_points
+        return achieved(self.model.mahalanobis, factor, fdps.positions(source.vertices),
+                        fdps.positions(made.vertices), made.calibration.fdp_error_mm, fdps.ids)
+
 
 def _number_or_error(name: str, text: str, expected: str) -> float:
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -142,6 +143,23 @@ def test_bad_caricature_requests(studio, stats, modes):
         caricature(bad, mean, stats, 1.5)
 
 
+@pytest.mark.slow
+def test_the_achieved_figures_are_measured_on_the_heads(studio):
+    fdps, model = studio.feature_points, studio.model
+    source = studio.random_faces(1, seed=3, sigma=2.0)[0]
+    made, c = studio.caricature(source, 1.5)
+    a = studio.caricature_achieved(source, made, c.factor)
+    on_source, on_made = fdps.positions(source.vertices), fdps.positions(made.vertices)
+    assert a.mahalanobis_source == pytest.approx(model.mahalanobis(on_source), rel=1e-9)
+    assert a.mahalanobis_made == pytest.approx(model.mahalanobis(on_made), rel=1e-9)
+    # the skin grows by the factor, the rigid pupils, teeth and tongue less: the whole a little less
+    assert 1.3 < a.growth < 1.5 and a.factor == 1.5
+    errors = np.linalg.norm(on_made - made.fdps, axis=1)
+    assert a.max_error_mm == pytest.approx(errors.max(), abs=1e-6)
+    assert a.median_error_mm == pytest.approx(np.median(errors), abs=1e-6) and a.median_error_mm < 0.01
+    assert a.worst_point == fdps.ids[int(np.argmax(errors))]
+
+
 @pytest.fixture(scope="module")
 def face_file(studio, tmp_path_factory):
     folder = tmp_path_factory.mktemp("car")
@@ -155,6 +173,11 @@ def test_caricature_command(capsys, face_file, tmp_path):
     code = main(["caricature", str(face_file), "--factor", "1.5", "--out", str(tmp_path / "c"), "--formats", "fdp,glb"])
     out = capsys.readouterr().out
     assert code == 0 and "difference caricature x1.5" in out and "0 flipped triangles" in out
+    # what the calibrated heads show, not what was asked
+    growth = float(re.search(r"on the calibrated heads Mahalanobis [0-9.]+ -> [0-9.]+ \(x([0-9.]+);", out).group(1))
+    assert 1.2 < growth < 1.5
+    assert re.search(r"feature points [0-9.]+ mm \(median\) and [0-9.]+ mm \(max, [0-9.]+\) from the "
+                     r"caricature's FDP file", out)
     doc = json.loads(next((tmp_path / "c").glob("*.fdp.json")).read_text())
     g = doc["generator"]
     assert g["name"] == "caricature" and g["factor"] == 1.5 and len(g["proportions_z"]) == 20

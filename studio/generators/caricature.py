@@ -6,8 +6,10 @@ Two ways, both arrays in, arrays out:
 
 - **difference**: every feature point's offset from the mean face, scaled by
   the factor. Measured in population SD per feature (the PCA model's
-  whitened scores) this is the same uniform scaling, so the face's
-  Mahalanobis distance grows by the factor;
+  whitened scores) this is the same uniform scaling, so the skin's offset
+  grows by the factor; the pupils, teeth and tongue then take the rigid motion
+  of the skin around them, so the whole set's Mahalanobis distance grows a
+  little less (x1.41-1.53 at factor 1.5; :func:`achieved` measures it);
 - **proportions**: the face's proportions vector (``rules/proportions.toml``,
   in population SD units) is exaggerated -- the ``top`` most distinctive
   proportions (or named ones) by the factor, or all weighted by how
@@ -43,6 +45,58 @@ CARICATURE_SD_PER_MODE = 10.0
 CARICATURE_OTHERS_WEIGHT = 0.3
 
 MODES = ("difference", "proportions")
+
+
+@dataclass(frozen=True)
+class CaricatureAchieved:
+    """What the calibrated heads show of a caricature (not what its FDP set asked).
+
+    Attributes
+    ----------
+    factor : float
+        The factor asked for.
+    mahalanobis_source, mahalanobis_made : float
+        Mahalanobis distances of the source's and the caricature's calibrated
+        meshes' own feature points.
+    median_error_mm, max_error_mm : float
+        The caricature mesh's feature points from its FDP set.
+    worst_point : str
+        The feature point of ``max_error_mm``.
+    """
+
+    factor: float
+    mahalanobis_source: float
+    mahalanobis_made: float
+    median_error_mm: float
+    max_error_mm: float
+    worst_point: str
+
+    @property
+    def growth(self) -> float:
+        """Achieved Mahalanobis growth on the meshes (the factor, less what the rigid parts keep)."""
+        return self.mahalanobis_made / self.mahalanobis_source if self.mahalanobis_source > 0 else float("nan")
+
+
+def achieved(mahalanobis, factor: float, source_points: np.ndarray, made_points: np.ndarray,
+             error_mm: np.ndarray, ids) -> CaricatureAchieved:
+    """The figures of :class:`CaricatureAchieved`.
+
+    Parameters
+    ----------
+    mahalanobis : callable
+        (84, 3) FDP set -> Mahalanobis distance (the FDP model's).
+    factor : float
+    source_points, made_points : (84, 3) float
+        The calibrated meshes' own feature points.
+    error_mm : (84,) float
+        The caricature's calibration errors (mesh from its FDP set).
+    ids : sequence of str
+        Feature-point ids, row order.
+    """
+    error = np.asarray(error_mm, dtype=np.float64)
+    worst = int(np.argmax(error))
+    return CaricatureAchieved(float(factor), float(mahalanobis(source_points)), float(mahalanobis(made_points)),
+                              float(np.median(error)), float(error[worst]), str(ids[worst]))
 
 
 @dataclass(frozen=True)

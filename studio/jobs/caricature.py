@@ -11,7 +11,7 @@ from ..base.checks import check_formats, check_name, check_size
 from ..base.output import OutputFolder
 from ..face import Face
 from ..formats.face_files import FACE_FORMATS, read_face, save_face
-from ..generators.caricature import Caricature
+from ..generators.caricature import Caricature, CaricatureAchieved
 from ..studio import Studio
 
 
@@ -32,11 +32,13 @@ class CaricatureRequest:
 
 @dataclass(frozen=True)
 class CaricatureRun:
-    """The source face, the caricature, the arithmetic and the files written."""
+    """The source face, the caricature, the arithmetic, what the calibrated heads
+    show of it, and the files written."""
 
     source: Face
     face: Face
     caricature: Caricature
+    achieved: CaricatureAchieved
     files: list[Path]
 
 
@@ -51,7 +53,7 @@ def run(studio: Studio, request: CaricatureRequest) -> CaricatureRun:
     source = read_face(r.face, studio.context)
     made, c = studio.caricature(source, r.factor, r.top, r.proportions, name=name)
     files = save_face(made, target, formats, size)
-    return CaricatureRun(source, made, c, files)
+    return CaricatureRun(source, made, c, studio.caricature_achieved(source, made, c.factor), files)
 
 
 def proportion_table(studio: Studio, face_path: str | Path) -> list[tuple[str, float, str]]:

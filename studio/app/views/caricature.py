@@ -91,8 +91,14 @@ def page() -> None:
             m1, m2, m3, m4 = st.columns(4)
             m1.metric("Distinctiveness (SD)", f"{np.linalg.norm(c.z_before):.2f} → {c.distinctiveness:.2f}",
                       help="Length of the face's proportions vector, in population standard deviations.")
-            m2.metric("Mahalanobis distance", f"{face.mahalanobis:.2f} → {made.mahalanobis:.2f}",
-                      help="Distance from the mean face in the feature-point model: how unusual the face is.")
+            a = state.studio().caricature_achieved(face, made, c.factor)
+            m2.metric("Mahalanobis distance", f"{a.mahalanobis_source:.2f} → {a.mahalanobis_made:.2f}",
+                      delta=f"×{a.growth:.2f} (asked ×{c.factor:g})", delta_color="off",
+                      help="Distance from the mean face in the feature-point model (how unusual the face is), "
+                           "measured on the calibrated heads. It grows a little less than the factor: the "
+                           f"pupils, teeth and tongue move rigidly. The caricature's head is "
+                           f"{a.median_error_mm:.2f} mm (median) and {a.max_error_mm:.2f} mm (max, "
+                           f"{a.worst_point}) from its feature-point file.")
             m3.metric("Flipped triangles", f"{made.calibration.folds_left}",
                       help="Triangles of the calibrated mesh turned inside out (0: a clean mesh).")
             m4.metric("Skin inside eyes or teeth", f"{made.calibration.penetration_mm:.2f} mm",
