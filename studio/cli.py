@@ -108,6 +108,25 @@ def _bar(desc: str, unit: str):
     return lambda total: tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None)
 
 
+def _id_span(ids) -> str:
+    """Feature-point ids, short: "3.5", "6.1-6.4, 9.8-9.11"."""
+    groups: dict[str, list[int]] = {}
+    for i in ids:
+        g, n = i.split(".")
+        groups.setdefault(g, []).append(int(n))
+    out = []
+    for g, ns in groups.items():
+        ns = sorted(ns)
+        contiguous = ns == list(range(ns[0], ns[-1] + 1))
+        out.append(f"{g}.{ns[0]}-{g}.{ns[-1]}" if contiguous and len(ns) > 1 else ", ".join(f"{g}.{n}" for n in ns))
+    return ", ".join(out)
+
+
+def _files(files) -> str:
+    """"1 file", "6 files"."""
+    return f"{len(files)} file{'' if len(files) == 1 else 's'}"
+
+
 def _warn(message: str) -> None:
     print(f"face-studio: warning: {message}", file=sys.stderr)
 
@@ -172,8 +191,8 @@ def cmd_identikit(args) -> int:
     for miss in p.unmet:
         _warn(f"not met: {miss.request}: wanted {miss.wanted}, got {miss.got}")
     print(f"identikit face ({p.source}): {p.requests - len(p.unmet)} of {p.requests} requests met on the calibrated "
-          f"mesh, Mahalanobis distance {result.face.mahalanobis:.2f}; wrote {len(result.files)} "
-          f"file{'' if len(result.files) == 1 else 's'} to {args.out}")
+          f"mesh, Mahalanobis distance {result.face.mahalanobis:.2f}; wrote "
+          f"{_files(result.files)} to {args.out}")
     return 0
 
 
@@ -191,7 +210,7 @@ def cmd_photo(args) -> int:
                                          f"{p.profile.yaw_pitch_roll_deg[0]:.0f} deg")
     print(f"photo face from {p.landmarks} landmarks: reprojection error {p.nme:.3f} of the eye "
           f"distance, yaw/pitch/roll {', '.join(f'{v:.0f}' for v in p.yaw_pitch_roll_deg)} deg{also}; "
-          f"wrote {len(result.files)} files to {args.out}")
+          f"wrote {_files(result.files)} to {args.out}")
     return 0
 
 
@@ -226,7 +245,7 @@ def cmd_caricature(args) -> int:
           f"{a.mahalanobis_made:.2f} (x{a.growth:.2f}; the pupils, teeth and tongue move rigidly), feature points "
           f"{a.median_error_mm:.2f} mm (median) and {a.max_error_mm:.2f} mm (max, {a.worst_point}) from the "
           f"caricature's FDP file, {made.calibration.folds_left} flipped triangles, skin inside the eyes or teeth "
-          f"{made.calibration.penetration_mm:.2f} mm; wrote {len(result.files)} files to {args.out}")
+          f"{made.calibration.penetration_mm:.2f} mm; wrote {_files(result.files)} to {args.out}")
     return 0
 
 
@@ -238,7 +257,7 @@ def cmd_expression_mix(args) -> int:
                                                   args.formats, args.size, args.force)
     result = expression_mix.run(_studio(), request)
     mix = ", ".join(f"{k} {w:g}" for k, w in result.weights.items())
-    print(f"{args.method} mix ({mix}) of {args.face}: wrote {len(result.files)} files to {args.out}")
+    print(f"{args.method} mix ({mix}) of {args.face}: wrote {_files(result.files)} to {args.out}")
     return 0
 
 
@@ -258,8 +277,14 @@ def cmd_calibrate(args) -> int:
     result = calibrate.run(_studio(), calibrate.CalibrateRequest(args.face, args.out, args.formats, args.size,
                                                                  args.force))
     cal = result.face.calibration
-    print(f"calibrated {args.face}: max feature-point error {cal.max_error_mm:.4f} mm, "
-          f"Mahalanobis distance {result.face.mahalanobis:.2f}; wrote {len(result.files)} files to {args.out}")
+    report = result.face.context.calibrator.error_report(cal)
+    parts = "; ".join(f"{p.name} ({_id_span(p.points)}) {p.median_mm:.2f} mm median, {p.max_mm:.2f} mm max"
+                      for p in report.parts)
+    print(f"calibrated {args.face}: max feature-point error {cal.max_error_mm:.4f} mm (skin points "
+          f"{report.skin_max_mm:.4f} mm), Mahalanobis distance {result.face.mahalanobis:.2f}; wrote "
+          f"{_files(result.files)} to {args.out}\n"
+          f"  the rigid parts move as one body, so their points are met as far as the file places them as a rigid "
+          f"copy of the generic face's: {parts}")
     return 0
 
 

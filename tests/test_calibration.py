@@ -52,6 +52,24 @@ def test_rigid_parts_keep_their_shape(calibrated, mesh, studio):
             assert np.abs(now / rest - 1).max() < RIGID_EDGE_TOLERANCE
 
 
+@pytest.mark.slow
+def test_the_report_says_what_the_rigid_parts_miss(calibrator, fdps):
+    """A raw ICT identity's teeth and tongue are not a rigid copy of the generic face's
+    (they scale with the head): the report gives their error apart from the skin's."""
+    rng = np.random.default_rng(5)
+    n = len(calibrator.fitter.fit(fdps.positions(calibrator.mesh.vertices), "model").coefficients)
+    target = fdps.positions(calibrator.mesh.identity_vertices(rng.normal(0.0, 1.0, n)))
+    result = calibrator.calibrate(target)
+    report = calibrator.error_report(result)
+    by_name = {p.name: p for p in report.parts}
+    assert set(by_name) == {"eyeball_left", "eyeball_right", "mouth"}
+    assert by_name["mouth"].points == ("6.1", "6.2", "6.3", "6.4", "9.8", "9.9", "9.10", "9.11")
+    mouth = result.fdp_error_mm[[fdps.index(i) for i in by_name["mouth"].points]]
+    assert by_name["mouth"].max_mm == pytest.approx(mouth.max()) and by_name["mouth"].median_mm > 0.2
+    assert report.skin_max_mm < CALIBRATION_FDP_TOLERANCE_MM  # the skin is met; the miss is the rigid mouth's
+    assert result.max_error_mm == pytest.approx(max(report.skin_max_mm, *(p.max_mm for p in report.parts)))
+
+
 def test_stage_a_reproduces_database_faces(calibrator, database):
     heads = identity_heads(database.coefficients[:20])
     face = slice(*calibrator.mesh.groups["face"])

@@ -151,6 +151,9 @@ def test_calibrate_an_fdp_file(capsys, tmp_path, random_sets):
     src = write_fdp_file(tmp_path / "mine.fdp.json", random_sets[4])
     code, stdout, _ = run_cli(capsys, "calibrate", str(src), "--out", str(tmp_path / "out"), "--size", "64")
     assert code == 0 and "max feature-point error" in stdout
+    # the rigid parts' points are reported on their own
+    assert "the rigid parts move as one body" in stdout and "mouth (6.1-6.4, 9.8-9.11) " in stdout
+    assert "eyeball_left (3.5) " in stdout
     files = listing(tmp_path / "out")
     assert files == ["mine.fdp.json", "mine.glb", "mine.mtl", "mine.obj", "mine.ply", "mine.png"]
 

@@ -94,6 +94,31 @@ class CalibrationResult:
         return float(self.fdp_error_mm.max())
 
 
+@dataclass(frozen=True)
+class PartError:
+    """How far a rigid part's own feature points are from their targets.
+
+    A rigid part (an eyeball, the mouth interior) is the generic face's, moved
+    as one body: where an FDP set's points on it are not a rigid copy of the
+    generic face's (the ICT identities' teeth and tongue vary in size by about
+    ±14 %), they are met in the least-squares sense only.
+    """
+
+    name: str
+    points: tuple[str, ...]  #: feature-point ids on the part
+    median_mm: float
+    max_mm: float
+
+
+@dataclass(frozen=True)
+class ErrorReport:
+    """A calibration's feature-point errors, the skin's and each rigid part's (mm)."""
+
+    skin_median_mm: float
+    skin_max_mm: float
+    parts: tuple[PartError, ...]
+
+
 def check_fdp_array(points, name: str = "fdps") -> np.ndarray:
     """Validate an (84, 3) FDP coordinate array."""
     try:
@@ -194,6 +219,20 @@ class Calibrator:
         self.__dict__["_op_reliable"] = arrays["operator.reliable"]
         self.__dict__["fitter"] = IdentityFitter.from_arrays(group("fitter."))
         self.__dict__["clearance"] = Clearance.from_arrays(self.mesh, group("clearance."))
+
+    def error_report(self, result: CalibrationResult) -> ErrorReport:
+        """The skin's and each rigid part's feature-point errors of a calibration."""
+        error = result.fdp_error_mm
+        rigid = np.zeros(len(error), dtype=bool)
+        parts = []
+        for part in self.parts:
+            if len(part.fdp_rows):
+                rigid[part.fdp_rows] = True
+                e = error[part.fdp_rows]
+                parts.append(PartError(part.name, tuple(self.fdps.ids[k] for k in part.fdp_rows),
+                                       float(np.median(e)), float(e.max())))
+        skin = error[~rigid]
+        return ErrorReport(float(np.median(skin)), float(skin.max()), tuple(parts))
 
     def _penetration(self, vertices: np.ndarray) -> float:
         """Deepest skin vertex of a mesh inside a rigid part (mm)."""
