@@ -1,6 +1,6 @@
 """Speech clips: sync, articulation and speed (issue 7).
 
-    .venv/bin/python benchmarks/bench_speech.py
+    .venv/bin/python benchmarks/bench_speech.py [--articulation]
 
 - sync: every viseme's peak weight against its segment's centre (a phoneme,
   or a diphthong's half; frames at 30 fps), and the MP4's video and audio
@@ -9,6 +9,12 @@
   open vowel (/A:/, /a/, ...) against viseme 10 alone, and over a 30-second
   paragraph the Pearson correlation of the mouth's opening with the audio's
   energy (RMS over each frame's 1/30 s, centred on the frame);
+- closures (issue 18), on the animated mesh of a clip's 30 fps frames: the
+  inner lips' gap (2.2 - 2.3) at every frame inside the audible closure of a
+  p/b (the silence ending at its segment: 5 ms windows below 2 % of the
+  clip's loudest) or an m (its segment, the nasal murmur), at frame 0
+  (before any sound), and for f/v the distance from the lower lip to the
+  upper incisors' edge at every frame inside their segments;
 - speed: 10 s of speech at 30 fps rendered and encoded to MP4 at 512² and at
   256² (the preview), from the FDP file to the closed file (a fresh face: its
   rig is built each time), and the part after the rig is built; the same
@@ -38,6 +44,8 @@ PARAGRAPH = ("The studio makes faces from the statistics of real people. Each fa
              "voice, in time with the sound. Caricatures, expressions and whole crowds of people come from the "
              "same model. It runs on an ordinary computer, without a graphics card, and everything it makes can "
              "be taken into other tools.")
+CLOSURE_TEXTS = ("Peter Piper picked a peck of pickled peppers.", "Bob may move five vivid vans.",
+                 "Happy maps, a puppy, ample fees.", "Papa bought a map of the moon, and we will go there by boat.")
 TEN_SECONDS = ("Good morning. My name is Face Studio, and I was made from the statistics of real faces. "
                "Papa bought a map of the moon, and we will go there by boat. I hope you will come too.")
 
@@ -62,10 +70,66 @@ def _frames_and_samples(path: Path, size: int) -> tuple[int, int]:
     return len(video) // (size * size), len(audio) // 2
 
 
+def closure_rows(an, fdps, visemes) -> list[tuple]:
+    """The closure and labiodental lines, measured on the mesh of each frame."""
+    from scipy.spatial import cKDTree
+
+    from studio.speech.track import SpeechStyle, speech_track
+    from studio.speech.tts import synthesize
+
+    rig, fps = an.rig, 30.0
+    sel = fdps.selector[[fdps.index(i) for i in ("2.2", "2.3", "8.2", "9.10")]]
+    rest = rig.rest
+    at = sel @ rest
+    teeth = np.arange(*rig.mesh.groups["teeth"])
+    # the upper central incisors' edge: teeth within 1.5 mm above 9.10, 6 mm of the midline
+    edge = teeth[(np.abs(rest[teeth, 1] - at[3, 1] - 0.5) <= 1.0) & (np.abs(rest[teeth, 0]) < 6)]
+    skin = np.arange(*rig.mesh.groups["face"])
+    # the lower lip near the midline: between the inner lips' meeting line and 8.2
+    lower = skin[(np.abs(rest[skin, 0]) < 4) & (rest[skin, 1] < at[0, 1]) & (rest[skin, 1] > at[2, 1] - 1)
+                 & (rest[skin, 2] > at[2, 2] - 12)]
+    gaps, firsts, contacts = {"p b": [], "m": []}, [], []
+    for text in CLOSURE_TEXTS:
+        s = synthesize(text, "en-us")
+        a = s.audio.astype(np.float64)
+        win = int(0.005 * s.sample_rate)
+        rms = np.sqrt((a[:len(a) // win * win].reshape(-1, win) ** 2).mean(axis=1))
+        quiet = rms < 0.02 * rms.max()
+        track = speech_track(s.phonemes, s.sample_rate, s.duration, fps, visemes,
+                             SpeechStyle(blinks=False, head_motion=False), audio=s.audio)
+        times = np.arange(len(track)) / fps
+        verts = [rig.deform(st) for st in an.states(track)]
+        gap = np.array([float(np.diff((sel[:2] @ v)[::-1, 1])[0]) for v in verts])
+        firsts.append(gap[0])
+        for p in s.phonemes:
+            lo, hi = p.start / s.sample_rate, p.end / s.sample_rate
+            if p.symbol[0] in "pb":
+                j = p.start // win
+                while j > 0 and quiet[j - 1]:
+                    j -= 1
+                lo, hi = j * win / s.sample_rate, lo  # the silence ending at the segment
+            inside = np.flatnonzero((times >= lo) & (times <= hi))
+            if p.symbol[0] in "pbm":
+                gaps["m" if p.symbol[0] == "m" else "p b"] += list(gap[inside])
+            elif p.symbol[0] in "fv":
+                contacts += [float(cKDTree(v[lower]).query(v[edge])[0].min()) for v in (verts[k] for k in inside)]
+    rows = []
+    for kind, g in gaps.items():
+        label = "pre-burst silences of p/b" if kind == "p b" else "nasal murmurs of m"
+        rows.append((f"lip gap inside the {label}, {len(g)} frames (max)", f"{max(g):.2f} mm", "<= 1 mm",
+                     f"{max(g):.2f}"))
+    neutral = float(at[0, 1] - at[1, 1])
+    rows.append((f"lip gap at frame 0, before any sound, {len(firsts)} clips (max)", f"{max(firsts):.2f} mm",
+                 f"<= neutral {neutral:.2f} mm", f"{max(firsts) / neutral:.2f}"))
+    rows.append((f"f/v: lower lip to upper incisor edge, {len(contacts)} frames (max; median)",
+                 f"{max(contacts):.2f}; {np.median(contacts):.2f} mm", "<= 1.5 mm", f"{max(contacts) / 1.5:.2f}"))
+    return rows
+
+
 def main() -> None:
     from studio.animation.faps import FapFrame, load_visemes
     from studio.jobs.speak import write_speech
-    from studio.speech.coarticulation import mouth_track, segments, viseme_weights
+    from studio.speech.coarticulation import closures, mouth_track, segments, viseme_weights
     from studio.speech.phonemes import load_phoneme_table
     from studio.speech.track import SpeechStyle, speech_track
     from studio.speech.tts import synthesize
@@ -96,11 +160,12 @@ def main() -> None:
     ref.values = visemes[10]
     full_jaw = an.faps.state(ref).jaw_open
     # at each p/b/m and open vowel's centre, and at the 30 fps frame nearest it (what a clip shows)
-    clip_mouth = mouth_track(segs, times, table, visemes)
+    holds = closures(segs, table, s.audio, s.sample_rate)  # as a clip has them, from the audio
+    clip_mouth = mouth_track(segs, times, table, visemes, holds)
     found = {"centre": ([], []), "frame": ([], [])}
     for g in segs:
         if g.viseme in (1, 10):
-            for where, values in (("centre", mouth_track(segs, np.array([g.centre]), table, visemes)[0]),
+            for where, values in (("centre", mouth_track(segs, np.array([g.centre]), table, visemes, holds)[0]),
                                   ("frame", clip_mouth[min(int(round(g.centre * fps)), len(times) - 1)])):
                 frame = FapFrame.neutral()
                 frame.values = values
@@ -118,7 +183,8 @@ def main() -> None:
         rows.append((f"jaw at open vowels' {label} / viseme 10 alone, {len(jaws)} (min)", f"{min(jaws):.2f}",
                      ">= 0.60", f"{min(jaws) / 0.6:.2f}"))
     track = speech_track(s.phonemes, s.sample_rate, s.duration, fps, visemes, SpeechStyle(blinks=False,
-                                                                                          head_motion=False))
+                                                                                          head_motion=False),
+                         audio=s.audio)
     opening = np.array([float(np.diff((sel @ an.rig.deform(st))[::-1, 1])[0]) for st in an.states(track)])
     a = s.audio.astype(np.float64)
     hop = s.sample_rate / fps
@@ -127,6 +193,10 @@ def main() -> None:
     r = float(np.corrcoef(opening, energy)[0, 1])
     rows.append((f"mouth opening ~ audio energy over {s.duration:.0f} s (Pearson r)", f"{r:.3f}", ">= 0.5",
                  f"{r / 0.5:.2f}"))
+    rows += closure_rows(an, fdps, visemes)
+    if "--articulation" in sys.argv:  # the articulation lines alone (a minute, not ten)
+        print_table(rows)
+        return
 
     # speed: 10 s of speech to MP4, from the FDP file (a fresh face each time)
     ten = synthesize(TEN_SECONDS, "en-us")

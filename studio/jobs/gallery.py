@@ -154,7 +154,7 @@ def speech_sheet(studio: Studio, face: Face, text: str = SPEECH_DEMO_TEXT, size:
     speech = synthesize(text, "en-us")
     table = load_phoneme_table()
     track = speech_track(speech.phonemes, speech.sample_rate, speech.duration, fps, load_visemes(),
-                         SpeechStyle(), table)
+                         SpeechStyle(), table, audio=speech.audio)
     animator = face.animator
     images, captions = [], []
     for ph in speech.phonemes:

@@ -134,7 +134,7 @@ def write_speech(studio, face_path, text, outs, voice: str = "en-us", rate_wpm: 
         raise StudioError(f"the text takes {speech.duration:.0f} s to say; a clip holds at most {max_seconds:g} s")
     face = face_path if isinstance(face_path, Face) else read_face(face_path, studio.context)
     track = speech_track(speech.phonemes, speech.sample_rate, speech.duration, fps, load_visemes(),
-                         SpeechStyle(expression=held, seed=seed))
+                         SpeechStyle(expression=held, seed=seed), audio=speech.audio)
     check_track(track, "speech track")
     animator = face.animator
     suffixes = {p.suffix.lower() for p in paths}

@@ -15,7 +15,7 @@ FILE_NAME = "phonemes.toml"
 #: The kind of ``generic_face/phonemes.toml``: the keys of [prefix] and
 #: [diphthong] are phoneme symbols, those of [dominance.*] viseme numbers.
 FORMAT = DataFormat("face-studio-phonemes", 1, "the phoneme-to-viseme table", table(
-    "pause", "transparent", "ignore_pattern", "jaw_faps", "closing",
+    "pause", "transparent", "ignore_pattern", "jaw_faps", "closing", "closing_to_end", "voiceless_closing",
     diphthong=data_keys(), prefix=data_keys(), dominance=table(lips=data_keys(), jaw=data_keys())))
 #: What :meth:`PhonemeTable.viseme` gives for silence and for a sound that takes its neighbours' shape.
 PAUSE, TRANSPARENT, IGNORED = 0, -1, -2
@@ -33,6 +33,8 @@ class PhonemeTable:
     jaw_faps: tuple[int, ...]  #: the FAPs the jaw's dominance blends (the lips' blend the others)
     closing: frozenset[int] = frozenset()  #: visemes that must reach their full shape at their centre
     diphthongs: tuple[tuple[str, tuple[int, int]], ...] = ()  #: prefix -> (first half, second half), longest first
+    closing_to_end: tuple[str, ...] = ()  #: prefixes of closing sounds shut to their end (nasals: m)
+    voiceless_closing: tuple[str, ...] = ()  #: prefixes of closing sounds shut before their segment (p)
 
     def viseme(self, symbol: str) -> int:
         """1-14, :data:`PAUSE`, :data:`TRANSPARENT` (no shape of its own, or not
@@ -88,6 +90,11 @@ def parse_phoneme_table(doc: dict, where: str = f"generic_face/{FILE_NAME}") -> 
     closing = require(doc, "closing", list, where)
     if not all(isinstance(n, int) and 1 <= n <= 14 for n in closing):
         raise DataFileError(f"{where}: closing lists viseme numbers 1..14")
+    spans = {}
+    for key in ("closing_to_end", "voiceless_closing"):
+        spans[key] = doc.get(key, [])
+        if not isinstance(spans[key], list) or not all(isinstance(x, str) and x for x in spans[key]):
+            raise DataFileError(f"{where}: {key} lists phoneme prefixes (strings)")
     jaw = require(doc, "jaw_faps", list, where)
     if not all(isinstance(n, int) and 3 <= n <= 68 for n in jaw):
         raise DataFileError(f"{where}: jaw_faps are low-level FAP numbers 3..68")
@@ -99,6 +106,8 @@ def parse_phoneme_table(doc: dict, where: str = f"generic_face/{FILE_NAME}") -> 
                         transparent=frozenset(require(doc, "transparent", list, where)), ignore=ignore,
                         prefixes=tuple(sorted(prefixes.items(), key=lambda kv: -len(kv[0]))), dominance=dominance,
                         jaw_faps=tuple(jaw), closing=frozenset(closing),
+                        closing_to_end=tuple(spans["closing_to_end"]),
+                        voiceless_closing=tuple(spans["voiceless_closing"]),
                         diphthongs=tuple(sorted(((k, (v[0], v[1])) for k, v in glides.items()),
                                                 key=lambda kv: -len(kv[0]))))
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..base.constants import AU_RADIANS
 from ..animation.track import FapTrack
-from .coarticulation import mouth_track, segments
+from .coarticulation import closures, mouth_track, segments
 from .phonemes import PhonemeTable, load_phoneme_table
 
 #: Blinks while speaking: intervals drawn uniformly in this range (s), each
@@ -76,7 +76,8 @@ def head_motion(times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def speech_track(phonemes, sample_rate: int, duration: float, fps: float, visemes: dict[int, np.ndarray],
-                 style: SpeechStyle = SpeechStyle(), table: PhonemeTable | None = None) -> FapTrack:
+                 style: SpeechStyle = SpeechStyle(), table: PhonemeTable | None = None,
+                 audio: np.ndarray | None = None) -> FapTrack:
     """The FAP track of a speech clip.
 
     Parameters
@@ -88,6 +89,13 @@ def speech_track(phonemes, sample_rate: int, duration: float, fps: float, viseme
     fps : float
     visemes : dict
         Viseme number -> low-level FAP values (69,) (``faps.load_visemes``).
+    style : SpeechStyle
+    table : PhonemeTable, optional
+        Default: ``generic_face/phonemes.toml``.
+    audio : (N,) int16, optional
+        The speech (``tts.Speech.audio``): its silences place the lips'
+        closures (p, b, m) and the first sound; without it they come from the
+        phoneme timing alone.
 
     Returns
     -------
@@ -100,7 +108,8 @@ def speech_track(phonemes, sample_rate: int, duration: float, fps: float, viseme
     times = np.arange(n) / float(fps)
     track = FapTrack.empty(n, fps)
     segs = segments(phonemes, sample_rate, table)
-    track.values[:] = mouth_track(segs, times, table, visemes) if segs else 0.0
+    holds = closures(segs, table, audio, sample_rate)
+    track.values[:] = mouth_track(segs, times, table, visemes, holds) if segs else 0.0
     rng = np.random.default_rng(style.seed)
     if style.blinks:
         closure = blink_curve(times, rng)
