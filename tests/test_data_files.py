@@ -253,8 +253,9 @@ def test_a_misspelt_key_at_each_level_is_named_with_a_suggestion(home, case):
      "radius_y_mm, protrude_mm"),
     ("generic_face/au_presets.toml", "joints = { upper_lids", "joints = { uper_lids",
      "'uper_lids' in generic_face/au_presets.toml [[unit]] AU5.joints: unknown key; did you mean 'upper_lids'?"),
+    # the first unit using zygomatic_major is AU6 since the cheek raiser's refit (issue 18)
     ("generic_face/au_presets.toml", "zygomatic_major_left = ", "zygomatic_majr_left = ",
-     "'zygomatic_majr_left' in generic_face/au_presets.toml [[unit]] AU9.contractions: unknown muscle; "
+     "'zygomatic_majr_left' in generic_face/au_presets.toml [[unit]] AU6.contractions: unknown muscle; "
      "did you mean 'zygomatic_major_left'?"),
     ("generic_face/feature_points.toml", 'quality = "high"\nlandmark68 = 8', 'qualty = "high"\nlandmark68 = 8',
      "'qualty' in generic_face/feature_points.toml [[point]] 2.1: unknown key; did you mean 'quality'?"),
