@@ -74,20 +74,14 @@ def closure_rows(an, fdps, visemes) -> list[tuple]:
     """The closure and labiodental lines, measured on the mesh of each frame."""
     from scipy.spatial import cKDTree
 
+    from studio.animation.contacts import labiodental_vertices
     from studio.speech.track import SpeechStyle, speech_track
     from studio.speech.tts import synthesize
 
     rig, fps = an.rig, 30.0
     sel = fdps.selector[[fdps.index(i) for i in ("2.2", "2.3", "8.2", "9.10")]]
-    rest = rig.rest
-    at = sel @ rest
-    teeth = np.arange(*rig.mesh.groups["teeth"])
-    # the upper central incisors' edge: teeth within 1.5 mm above 9.10, 6 mm of the midline
-    edge = teeth[(np.abs(rest[teeth, 1] - at[3, 1] - 0.5) <= 1.0) & (np.abs(rest[teeth, 0]) < 6)]
-    skin = np.arange(*rig.mesh.groups["face"])
-    # the lower lip near the midline: between the inner lips' meeting line and 8.2
-    lower = skin[(np.abs(rest[skin, 0]) < 4) & (rest[skin, 1] < at[0, 1]) & (rest[skin, 1] > at[2, 1] - 1)
-                 & (rest[skin, 2] > at[2, 2] - 12)]
+    at = sel @ rig.rest
+    edge, lower = labiodental_vertices(rig)  # the upper incisors' edge, the lower lip near the midline
     gaps, firsts, contacts = {"p b": [], "m": []}, [], []
     for text in CLOSURE_TEXTS:
         s = synthesize(text, "en-us")
@@ -127,6 +121,12 @@ def closure_rows(an, fdps, visemes) -> list[tuple]:
 
 
 def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--articulation", action="store_true",
+                    help="the sync, articulation and closure lines alone (a minute, not ten)")
+    args = ap.parse_args()
     from studio.animation.faps import FapFrame, load_visemes
     from studio.jobs.speak import write_speech
     from studio.speech.coarticulation import closures, mouth_track, segments, viseme_weights
@@ -194,7 +194,7 @@ def main() -> None:
     rows.append((f"mouth opening ~ audio energy over {s.duration:.0f} s (Pearson r)", f"{r:.3f}", ">= 0.5",
                  f"{r / 0.5:.2f}"))
     rows += closure_rows(an, fdps, visemes)
-    if "--articulation" in sys.argv:  # the articulation lines alone (a minute, not ten)
+    if args.articulation:
         print_table(rows)
         return
 

@@ -107,6 +107,7 @@ def test_on_the_mesh_lips_shut_in_the_silences_and_touch_the_teeth_on_f_v(studio
     the lower lip to the upper incisors' edge on f and v."""
     from scipy.spatial import cKDTree
 
+    from studio.animation.contacts import labiodental_vertices
     from studio.speech.tts import synthesize
 
     face = studio.random_faces(1, seed=11, sigma=1.5)[0]
@@ -114,11 +115,7 @@ def test_on_the_mesh_lips_shut_in_the_silences_and_touch_the_teeth_on_f_v(studio
     rig, rest = an.rig, an.rig.rest
     sel = f.selector[[f.index(i) for i in ("2.2", "2.3", "8.2", "9.10")]]
     at = sel @ rest
-    teeth = np.arange(*rig.mesh.groups["teeth"])
-    edge = teeth[(np.abs(rest[teeth, 1] - at[3, 1] - 0.5) <= 1.0) & (np.abs(rest[teeth, 0]) < 6)]
-    skin = np.arange(*rig.mesh.groups["face"])
-    lower = skin[(np.abs(rest[skin, 0]) < 4) & (rest[skin, 1] < at[0, 1]) & (rest[skin, 1] > at[2, 1] - 1)
-                 & (rest[skin, 2] > at[2, 2] - 12)]
+    edge, lower = labiodental_vertices(rig)
     s = synthesize("Bob may keep five puppies.", "en-us")
     track = _track(s)
     verts = [rig.deform(st) for st in an.states(track)]

@@ -30,6 +30,29 @@ LIP_PASSES = 3
 LIP_DONE_MM = 0.05
 
 
+def labiodental_vertices(rig) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices that meet on f and v, chosen on the rig's rest face.
+
+    Returns
+    -------
+    edge : (e,) int
+        The upper central incisors' biting edge: teeth vertices within 1 mm of
+        0.5 mm above feature point 9.10, less than 6 mm from the midline.
+    lower_lip : (l,) int
+        Skin of the lower lip near the midline (|x| < 4 mm): between the inner
+        lips' meeting line (2.2) and 1 mm below its bottom (8.2), at most 12 mm
+        behind 8.2.
+    """
+    mesh, rest, f = rig.mesh, rig.rest, rig.fdps
+    at = f.selector[[f.index(i) for i in ("2.2", "8.2", "9.10")]] @ rest
+    teeth = np.arange(*mesh.groups["teeth"])
+    edge = teeth[(np.abs(rest[teeth, 1] - at[2, 1] - 0.5) <= 1.0) & (np.abs(rest[teeth, 0]) < 6)]
+    skin = np.arange(*mesh.groups["face"])
+    lower = skin[(np.abs(rest[skin, 0]) < 4) & (rest[skin, 1] < at[0, 1]) & (rest[skin, 1] > at[1, 1] - 1)
+                 & (rest[skin, 2] > at[1, 2] - 12)]
+    return edge, lower
+
+
 class Contacts:
     """Precomputed contact data for one rest face."""
 
