@@ -16,8 +16,9 @@ Figures:
   the share of faces classified as chosen;
 - latency: "slider change -> new calibrated mesh", i.e. ``Studio.identikit``
   after one slider of the previous request moved, including the calibration
-  of the dense mesh (``face.vertices``): dragged by a few % (what the app
-  sees; the target) and jumped anywhere (the worst case);
+  of the dense mesh (``face.vertices``), on which it checks the requests:
+  dragged by a few % (what the app sees; the target) and jumped anywhere (the
+  worst case), and the calibration's share (timed again alone);
 - solve time: the solver alone, over every request above.
 
 Each figure is printed with its target and the ratio measured / target (> 1
@@ -136,7 +137,7 @@ def latency(studio, space, rng, changes: int, drag: bool) -> list[tuple]:
     positions = {name: 50.0 for name in ("nose_length", "face_width", "mouth_width", "eye_separation")}
     shapes = {"face_shape": "oval"}
     _ = studio.identikit(positions=positions, categories=shapes).vertices  # warm: operators, caches
-    times, solving, calibrating, unmet, folded = [], [], [], 0, 0
+    times, calibrating, unmet, folded = [], [], 0, 0
     for _k in range(changes):
         name = str(rng.choice(list(positions)))
         if drag:
@@ -147,12 +148,12 @@ def latency(studio, space, rng, changes: int, drag: bool) -> list[tuple]:
         positions = {**positions, name: new}
         t = time.perf_counter()
         face = studio.identikit(positions=positions, categories=shapes)
-        t_solved = time.perf_counter()
-        _ = face.vertices  # the dense calibrated mesh: the calibration runs here
+        _ = face.vertices  # the dense calibrated mesh (Studio.identikit calibrates it to check the requests)
         t_done = time.perf_counter()
         times.append(t_done - t)
-        solving.append(t_solved - t)
-        calibrating.append(t_done - t_solved)
+        t_cal = time.perf_counter()
+        studio.calibrator.calibrate(face.fdps)  # the calibration alone, again
+        calibrating.append(time.perf_counter() - t_cal)
         unmet += bool(face.provenance.unmet)
         folded += face.calibration.folds_left > 0
     median, p90 = float(np.median(times)), float(np.percentile(times, 90))
@@ -161,9 +162,7 @@ def latency(studio, space, rng, changes: int, drag: bool) -> list[tuple]:
         (f"slider {how} -> calibrated mesh (median)", f"{median * 1e3:.1f} ms", f"<= {LATENCY_TARGET * 1e3:.0f} ms",
          f"{median / LATENCY_TARGET:.2f}"),
         (f"slider {how} -> calibrated mesh (p90)", f"{p90 * 1e3:.1f} ms", "-", "-"),
-        ("  of which Studio.identikit (median / p90)",
-         f"{np.median(solving) * 1e3:.1f} / {np.percentile(solving, 90) * 1e3:.1f} ms", "-", "-"),
-        ("  of which calibration (median / p90)",
+        ("  of which the calibration (median / p90)",
          f"{np.median(calibrating) * 1e3:.1f} / {np.percentile(calibrating, 90) * 1e3:.1f} ms", "-", "-"),
         (f"  changes (of {changes}, 4 sliders + face_shape) with unmet requests", f"{unmet}", "-", "-"),
         ("  changes whose mesh keeps folded triangles", f"{folded}", "0", "-"),
