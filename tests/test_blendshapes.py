@@ -168,6 +168,17 @@ def test_blendshapes_command_writes_a_glb_a_reader_loads(capsys, tmp_path, face,
     pairs = np.unique(np.stack([m.triangles[sel].ravel(), m.triangle_uvs[sel].ravel()], axis=1), axis=0)
     want = (face.vertices + fields[k])[pairs[:, 0]] * 1e-3
     assert np.abs(base + target - want).max() < 1e-6
+    # smooth unit normals (viewers shade flat without), and each target's change of them
+    from studio.generic.mesh import vertex_normals
+
+    normals = _accessor(gltf, blob, skin.attributes.NORMAL)
+    assert np.abs(np.linalg.norm(normals, axis=1) - 1).max() < 1e-5
+    np.testing.assert_allclose(normals, vertex_normals(face.vertices, m.triangles, m.n_vertices)[pairs[:, 0]],
+                               atol=1e-4)  # the rig rest: the face to 1 µm
+    turned = vertex_normals(face.vertices + fields[k], m.triangles, m.n_vertices)[pairs[:, 0]]
+    moved = normals + _accessor(gltf, blob, skin.targets[k]["NORMAL"])
+    assert np.abs(moved - turned).max() < 2e-3  # the rows left out turn by under GLTF_NORMAL_DELTA_MIN
+    assert np.abs(turned - normals).max() > 0.05  # a smile does turn them
 
 
 @pytest.mark.slow
@@ -178,6 +189,8 @@ def test_blendshapes_untextured_face(capsys, tmp_path, face):
     assert out.rstrip().endswith("14 visemes)")
     gltf = _read(tmp_path / "o" / "f.glb")
     assert not gltf.images and all(p.attributes.COLOR_0 is not None for p in gltf.meshes[0].primitives)
+    assert all(p.attributes.NORMAL is not None and all("NORMAL" in t for t in p.targets)
+               for p in gltf.meshes[0].primitives)
 
 
 @pytest.mark.slow

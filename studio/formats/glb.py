@@ -69,9 +69,9 @@ class GLBBuilder:
         self.blob += data
         return len(self.views) - 1
 
-    def sparse_target(self, delta: np.ndarray) -> int:
-        """A VEC3 accessor of zeros with the non-zero rows stored sparse."""
-        rows = np.flatnonzero(np.abs(delta).max(axis=1) > 1e-7).astype(np.uint32)
+    def sparse_target(self, delta: np.ndarray, threshold: float = 1e-7) -> int:
+        """A VEC3 accessor of zeros with the rows above ``threshold`` stored sparse."""
+        rows = np.flatnonzero(np.abs(delta).max(axis=1) > threshold).astype(np.uint32)
         # bounds of the values as stored: float32, zero outside the sparse rows
         stored = np.zeros((len(delta), 3), dtype=np.float32)
         stored[rows] = delta[rows]

@@ -5,7 +5,8 @@ and a frame's muscle activations are exactly its target weights. The joints
 are not linear: the jaw, the eyelids and the eyes are sampled at a few
 values each and blended piecewise-linearly (exact at the samples). Head
 rotation animates the head node. A blendshape rig is the neutral face with
-named targets and no animation. Targets are stored sparse (only the
+named targets and no animation. Every primitive has smooth vertex normals,
+and every target its change of them. Targets are stored sparse (only the
 vertices they move), in metres like every glTF.
 """
 
@@ -21,11 +22,17 @@ from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
 from .glb import FLOAT, UINT, GLB_SCALE, GLBBuilder, glb_container, material_parts
 from .mesh_export import png_bytes
 from ..generic.appearance import load_materials, srgb_to_linear
+from ..generic.mesh import vertex_normals
 from ..animation.rig import RigState
 
 JAW_SAMPLES = (0.15, 0.3, 0.45, 0.6)  # rad
 LID_SAMPLES = (-0.5, 0.5, 1.0)  # closure
 EYE_SAMPLES = (-0.4, 0.4)  # rad
+#: A target's normal changes below this (unit normals, about 0.06°) are left out
+#: of its sparse rows: they shade the same. The normal targets still make the
+#: blendshape GLB 1.6 times larger (15.6 -> 24.4 MB; at 2e-4, 26.3 MB), since a
+#: shape turns the normals wherever it moves the skin.
+GLTF_NORMAL_DELTA_MIN = 1e-3
 
 
 def _tent(value: float, samples: tuple[float, ...]) -> np.ndarray:
@@ -124,6 +131,11 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
     origin = np.zeros(3) if origin is None else origin
     gl_materials, primitives, extra = [], [], {}
     tris, tmat = mesh.triangles, mesh.triangle_material
+    # smooth normals (without them glTF viewers shade flat) and each target's change of them
+    # (where a shape bends the skin, its shading follows)
+    normals = vertex_normals(rest, tris, mesh.n_vertices).astype(np.float32)
+    normal_deltas = [vertex_normals(rest + field, tris, mesh.n_vertices).astype(np.float32) - normals
+                     for field in fields]
     for k, name in enumerate(mesh.materials):
         sel = tmat == k
         if not sel.any():
@@ -136,7 +148,8 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
         else:
             used, local = np.unique(tris[sel], return_inverse=True)
         pos = (rest[used] * GLB_SCALE - origin).astype(np.float32)
-        attrs = {"POSITION": b.add(pos, "VEC3", FLOAT, 34962, minmax=True)}
+        attrs = {"POSITION": b.add(pos, "VEC3", FLOAT, 34962, minmax=True),
+                 "NORMAL": b.add(normals[used], "VEC3", FLOAT, 34962)}
         alpha = style.alpha if style else 1.0
         material = {"name": name, "pbrMetallicRoughness": {
             "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
@@ -155,7 +168,8 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
             rgba = np.c_[srgb_to_linear(colors[used]), np.full(len(used), alpha)].astype(np.float32)
             attrs["COLOR_0"] = b.add(rgba, "VEC4", FLOAT, 34962)
         idx = b.add(local.astype(np.uint32).reshape(-1), "SCALAR", UINT, 34963)
-        targets = [{"POSITION": b.sparse_target((fields[j][used] * GLB_SCALE).astype(np.float32))}
+        targets = [{"POSITION": b.sparse_target((fields[j][used] * GLB_SCALE).astype(np.float32)),
+                    "NORMAL": b.sparse_target(normal_deltas[j][used], GLTF_NORMAL_DELTA_MIN)}
                    for j in range(len(fields))]
         gl_materials.append(material)
         primitives.append({"attributes": attrs, "indices": idx, "material": len(gl_materials) - 1,
