@@ -184,12 +184,15 @@ def test_animated_glb_plays_the_clip(capsys, tmp_path, studio, face_file, fap_fi
     base = _accessor(doc, blob, face_prim["attributes"]["POSITION"])
     targets = np.stack([_accessor(doc, blob, t["POSITION"]) for t in face_prim["targets"]])
     mesh = animator.rig.mesh
-    used = np.unique(mesh.triangles[mesh.triangle_material == mesh.material_index("M_Face")])
+    # the skin's vertices are split on uv seams (it carries its painted base-colour map)
+    from studio.formats.glb import material_parts
+
+    used = next(u for n, u, _ in material_parts(mesh) if n == "M_Face")[:, 0]
     for k in range(3):  # frames without head rotation
         got = (base + np.tensordot(weights[k], targets, axes=1)) * 1000.0  # m -> mm, head-pivot relative
         want = frames[k][used] - animator.rig.head_pivot
         assert np.abs(got - want).max() < 1.0, k
-    assert "COLOR_0" in face_prim["attributes"]
+    assert "TEXCOORD_0" in face_prim["attributes"] and "images" in doc
     # declared bounds are arrays and match the stored values (glTF requires both)
     width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}
     for k, acc in enumerate(doc["accessors"]):

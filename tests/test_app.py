@@ -25,6 +25,14 @@ from studio.formats.fdp_file import parse_fdp_bytes
 pytestmark = pytest.mark.render
 TIMEOUT = 180
 
+def exported_vertices(mesh) -> int:
+    """The generic vertices on the triangles a GLB carries (the layers it leaves out aside)."""
+    from studio.formats.glb import left_out
+
+    keep = [k for k, name in enumerate(mesh.materials) if name not in left_out(mesh)]
+    return len(np.unique(mesh.triangles[np.isin(mesh.triangle_material, keep)]))
+
+
 
 def _one_page():
     # Runs as a Streamlit script: the page named in the session state.
@@ -159,7 +167,7 @@ def test_downloads_are_valid_files(studio):
         obj = z.read("mine.obj").decode()
     assert "mtllib mine.mtl" in obj and obj.count("\nv ") == studio.mesh.n_vertices
     glb = trimesh.load(io.BytesIO(files.glb), file_type="glb", force="scene")
-    assert sum(len(g.vertices) for g in glb.geometry.values()) >= studio.mesh.n_vertices
+    assert sum(len(g.vertices) for g in glb.geometry.values()) >= exported_vertices(studio.mesh)
     assert Image.open(io.BytesIO(files.png)).size == (1024, 512)
     assert files.ply.startswith(b"ply")
 
@@ -433,7 +441,7 @@ def test_expression_pieces(studio):
     np.testing.assert_allclose(moved, face.vertices + 0.5 * fields[jaw] + fields[blink], atol=1e-4)
     glb = expression._glb(face, moved)()
     scene = trimesh.load(io.BytesIO(glb), file_type="glb", force="scene")
-    assert sum(len(g.vertices) for g in scene.geometry.values()) >= studio.mesh.n_vertices
+    assert sum(len(g.vertices) for g in scene.geometry.values()) >= exported_vertices(studio.mesh)
     data = expression._blendshape_glb(face)()
     doc = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
     assert doc["meshes"][0]["extras"]["targetNames"] == names and len(names) == 66

@@ -14,6 +14,7 @@ import json
 import re
 import time
 
+import numpy as np
 import pytest
 import trimesh
 
@@ -23,6 +24,14 @@ pytestmark = [pytest.mark.browser, pytest.mark.render, pytest.mark.slow]
 
 
 browser_missing(skip_module=True)
+
+def exported_vertices(mesh) -> int:
+    """The generic vertices on the triangles a GLB carries (the layers it leaves out aside)."""
+    from studio.formats.glb import left_out
+
+    keep = [k for k, name in enumerate(mesh.materials) if name not in left_out(mesh)]
+    return len(np.unique(mesh.triangles[np.isin(mesh.triangle_material, keep)]))
+
 
 
 @pytest.fixture
@@ -76,7 +85,7 @@ def test_page_switch_and_glb_download(context, app_url, tmp_path, studio):
     info.value.save_as(path)
     assert info.value.suggested_filename.endswith(".glb")
     scene = trimesh.load(io.BytesIO(path.read_bytes()), file_type="glb", force="scene")
-    assert sum(len(g.vertices) for g in scene.geometry.values()) >= studio.mesh.n_vertices
+    assert sum(len(g.vertices) for g in scene.geometry.values()) >= exported_vertices(studio.mesh)
     page.locator('[data-testid="stSidebarNavLink"]', has_text="Random").click()
     page.get_by_role("heading", name="Random faces").wait_for(timeout=60_000)
     page.wait_for_selector('[data-testid="stImage"] img', timeout=120_000)

@@ -156,7 +156,7 @@ def test_blendshapes_command_writes_a_glb_a_reader_loads(capsys, tmp_path, face,
     assert mesh.extras["visemePhonemes"]["viseme_01"] == "p b m"
     # the skin is textured: uv coordinates and the embedded image
     skin = next(p for p in mesh.primitives if gltf.materials[p.material].name == "M_Face")
-    assert skin.attributes.TEXCOORD_0 is not None and len(gltf.images) == 1
+    assert skin.attributes.TEXCOORD_0 is not None and len(gltf.images) == 2  # the photo; the head's painted map
     assert gltf.materials[skin.material].pbrMetallicRoughness.baseColorTexture.index == 0
     # a target rebuilds its shape: base + target = the face showing it (metres)
     base = _accessor(gltf, blob, skin.attributes.POSITION)
@@ -188,7 +188,11 @@ def test_blendshapes_untextured_face(capsys, tmp_path, face):
     assert code == 0, err
     assert out.rstrip().endswith("14 visemes)")
     gltf = _read(tmp_path / "o" / "f.glb")
-    assert not gltf.images and all(p.attributes.COLOR_0 is not None for p in gltf.meshes[0].primitives)
+    # the skin's painted colours (brows, cavities) are base-colour maps; the rest vertex colours
+    skin = [p for p in gltf.meshes[0].primitives if gltf.materials[p.material].name in ("M_Face", "M_BackHead")]
+    assert len(gltf.images) == 2 and len(skin) == 2
+    assert all(p.attributes.TEXCOORD_0 is not None and p.attributes.COLOR_0 is None for p in skin)
+    assert all(p.attributes.COLOR_0 is not None for p in gltf.meshes[0].primitives if p not in skin)
     assert all(p.attributes.NORMAL is not None and all("NORMAL" in t for t in p.targets)
                for p in gltf.meshes[0].primitives)
 

@@ -32,10 +32,21 @@ def test_obj_keeps_vertex_order_quads_and_materials(tmp_path, face_vertices, mes
     assert len(scene.geometry) == len(mesh.materials)
 
 
-def test_glb_is_in_metres_with_every_material(tmp_path, face_vertices, mesh):
+def test_glb_is_in_metres_with_every_rendered_material(tmp_path, face_vertices, mesh):
+    from studio.generic.appearance import load_materials
+
     path = write_glb(tmp_path / "f.glb", face_vertices, mesh)
     scene = trimesh.load(path, process=False)
-    assert set(scene.geometry) == set(mesh.materials)
+    styles, _ = load_materials()
+    hidden = {name for name in mesh.materials if not styles[name].render}
+    # the layers the studio's renders leave out (the clear eyeball shells, tear film, occlusion
+    # shadow, lash cards) are left out of the engine export too, and named in it: without their
+    # alpha maps a viewer draws them as dark sheets around the eyes
+    assert hidden == {"M_ScleraLeft", "M_ScleraRight", "M_LacrimalFluid", "M_EyeBlend", "M_EyeOcclusion",
+                      "M_EyeLashes"}
+    assert set(scene.geometry) == set(mesh.materials) - hidden
+    doc, _ = _glb_document(path.read_bytes())
+    assert set(doc["asset"]["extras"]["leftOut"]) == hidden and "metres" in doc["asset"]["extras"]["units"]
     extent = np.ptp(scene.to_geometry().vertices, axis=0)
     np.testing.assert_allclose(extent, np.ptp(face_vertices, axis=0) * GLB_SCALE, rtol=1e-3)
 
@@ -58,17 +69,19 @@ def test_glb_has_smooth_normals_uvs_and_colours(face_vertices, mesh):
     from studio.generic.mesh import vertex_normals
 
     doc, blob = _glb_document(glb_bytes(face_vertices, mesh))
+    from studio.generic.appearance import load_materials
+
+    styles, _ = load_materials()
     assert [n["name"] for n in doc["nodes"]] == [m["name"] for m in doc["meshes"]] == [
-        name for k, name in enumerate(mesh.materials) if (mesh.triangle_material == k).any()]
+        name for k, name in enumerate(mesh.materials) if (mesh.triangle_material == k).any() and styles[name].render]
     want = vertex_normals(face_vertices, mesh.triangles, mesh.n_vertices)
     skin = doc["meshes"][[m["name"] for m in doc["meshes"]].index("M_Face")]["primitives"][0]
     attrs = skin["attributes"]
     assert set(attrs) == {"POSITION", "NORMAL", "TEXCOORD_0"}
-    from studio.generic.appearance import load_materials, srgb_to_linear
-
-    styles, _ = load_materials()
-    factor = doc["materials"][skin["material"]]["pbrMetallicRoughness"]["baseColorFactor"]
-    np.testing.assert_allclose(factor, [*srgb_to_linear(styles["M_Face"].color), 1.0], atol=1e-12)
+    # the skin's colours, brows included, are a base-colour map over a white factor
+    pbr = doc["materials"][skin["material"]]["pbrMetallicRoughness"]
+    assert pbr["baseColorFactor"] == [1.0, 1.0, 1.0, 1.0] and pbr["baseColorTexture"]["texCoord"] == 0
+    assert len(doc["images"]) == 2 and all(i["mimeType"] == "image/png" for i in doc["images"])
     eyes = [m["primitives"][0]["attributes"] for m in doc["meshes"] if styles[m["name"]].eye]
     assert eyes and all(set(a) == {"POSITION", "NORMAL", "COLOR_0"} for a in eyes)
     pos, normals = _floats(doc, blob, attrs["POSITION"]), _floats(doc, blob, attrs["NORMAL"])
@@ -107,6 +120,33 @@ def test_glb_textured_skin_and_validator(tmp_path, face_vertices, mesh):
     assert len(reports) == 2 and done.returncode == 0, done.stdout + done.stderr
     for r in reports:
         assert r["errors"] == 0 and r["warnings"] == 0, r["messages"]
+
+
+def test_the_painted_colours_are_baked_into_the_skin_maps(mesh):
+    from studio.generic.painting import SKIN_MATERIALS, appearance_colors, painted_texture
+    from studio.generic.uv_layout import uv_tile
+
+    colors = appearance_colors(mesh)
+    assert [uv_tile(mesh, name) for name in SKIN_MATERIALS] == [0, 1]  # each material its own tile along u
+    for name in SKIN_MATERIALS:
+        tex = painted_texture(mesh, None, name)
+        size = tex.shape[0]
+        assert tex.shape == (size, size, 3) and tex.dtype == np.uint8 and not tex.flags.writeable
+        # the texel under each vertex's uv (in the material's own tile) has the vertex's colour
+        sel = mesh.triangle_material == mesh.material_index(name)
+        uv = mesh.uvs[mesh.triangle_uvs[sel].ravel()].copy()
+        uv[:, 0] -= uv_tile(mesh, name)
+        col = np.clip((uv[:, 0] * size).astype(int), 0, size - 1)
+        row = np.clip(((1.0 - uv[:, 1]) * size).astype(int), 0, size - 1)
+        error = np.abs(tex[row, col] / 255.0 - colors[mesh.triangles[sel].ravel()]).max(axis=1)
+        assert np.median(error) < 0.01 and np.percentile(error, 95) < 0.05, name
+        assert np.ptp(tex.reshape(-1, 3), axis=0).max() > 100  # brows, cavities: not one flat colour
+    # a look changes the map; the same look gives the same (cached) map
+    from studio.generic.appearance import Appearance
+
+    dark = painted_texture(mesh, Appearance(skin_color=(0.3, 0.2, 0.15)), "M_Face")
+    assert dark.mean() < painted_texture(mesh, None, "M_Face").mean() - 40
+    assert painted_texture(mesh, Appearance(skin_color=(0.3, 0.2, 0.15)), "M_Face") is dark
 
 
 def test_ply_keeps_vertex_order(tmp_path, face_vertices, mesh):

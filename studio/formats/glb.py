@@ -6,9 +6,11 @@ GLB's chunks. :func:`glb_bytes` writes a still face: one mesh and node per
 ICT material (named after it), each with positions (metres, the glTF unit),
 smooth vertex normals (without them glTF viewers shade flat), texture
 coordinates (vertices are split on uv seams, as a glTF vertex has one uv) and
-its material's colour (the skin's from the face's appearance), or with a skin
-texture that image; the eyes carry their painted iris and pupil as vertex
-colours (with glTF's default material) instead of uvs. The morph
+its material's colour, or for the skin a base-colour map: a photo face's
+texture, else the painted colours (brows, cavities) baked on the generic
+face's UVs (:func:`~studio.generic.painting.painted_texture`); the eyes
+carry their painted iris and pupil as vertex colours (with glTF's default
+material) instead of uvs. The morph
 target writers (:mod:`.gltf`) use the same container. Output is
 deterministic: the same face gives the same bytes.
 """
@@ -24,7 +26,8 @@ import numpy as np
 from ..base.atomic import write_bytes_atomic
 from ..generic.appearance import Appearance, load_materials, srgb_to_linear
 from ..generic.mesh import GenericMesh, load_generic_mesh, vertex_normals
-from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
+from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors, painted_texture
+from ..generic.uv_layout import uv_tile
 
 #: glTF's unit is the metre.
 GLB_SCALE = 1e-3
@@ -94,6 +97,66 @@ class GLBBuilder:
 
 
 
+class GLBImages:
+    """A document's embedded PNG images and their textures (one linear, clamped
+    sampler), added as materials ask for them (:meth:`index`)."""
+
+    def __init__(self, b: GLBBuilder):
+        self.b, self.images, self.textures = b, [], []
+
+    def index(self, image: np.ndarray) -> int:
+        """Embed an (S, S, 3) uint8 image: its texture's index."""
+        from .mesh_export import png_bytes
+
+        self.images.append({"bufferView": self.b.add_bytes(png_bytes(image)), "mimeType": "image/png"})
+        self.textures.append({"sampler": 0, "source": len(self.images) - 1})
+        return len(self.textures) - 1
+
+    def fields(self) -> dict:
+        """The document's "images", "samplers" and "textures" (none without an image)."""
+        if not self.images:
+            return {}
+        return {"images": self.images, "textures": self.textures,
+                "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]}
+
+
+def skin_uvs(mesh: GenericMesh, name: str, uv_rows: np.ndarray) -> np.ndarray:
+    """A material's glTF texture coordinates: its own tile's u, and v down the image."""
+    uv = mesh.uvs[uv_rows].astype(np.float32)
+    uv[:, 0] -= uv_tile(mesh, name)
+    uv[:, 1] = 1.0 - uv[:, 1]
+    return uv
+
+
+def left_out(mesh: GenericMesh) -> dict[str, str]:
+    """The materials the engine exports leave out, and why: the ones the studio's own
+    renders leave out (``render = false`` in ``generic_face/materials.toml``): the
+    clear eyeball shells, the tear film, eye blend and occlusion shadow layers and
+    the eyelash cards, which without their alpha maps draw as solid dark sheets
+    around the eyes."""
+    styles, _ = load_materials()
+    return {name: "not drawn by the studio's renders either (render = false in generic_face/materials.toml): "
+                  "a clear or see-through layer, or lash cards that need an alpha map"
+            for name in mesh.materials if name in styles and not styles[name].render}
+
+
+def base_color_map(mesh: GenericMesh, name: str, appearance: Appearance | None,
+                   texture: np.ndarray | None) -> np.ndarray | None:
+    """The image a material's base colour comes from: a photo face's skin, else the
+    painted colours of a skin material, else none (one colour)."""
+    if texture is not None and name == TEXTURED_MATERIAL:
+        return texture
+    if name in SKIN_MATERIALS:
+        return painted_texture(mesh, appearance, name)
+    return None
+
+
+def asset(skipped: dict[str, str]) -> dict:
+    """The document's ``asset``: glTF 2.0, the writer, the unit, what was left out."""
+    return {"version": "2.0", "generator": "Face Studio",
+            "extras": {"units": "metres (the studio's millimetres x 0.001)", "leftOut": skipped}}
+
+
 def glb_container(doc: dict, b: GLBBuilder) -> bytes:
     """The binary container of a document and its buffer."""
     while len(b.blob) % 4:
@@ -153,7 +216,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     -------
     bytes
     """
-    from .mesh_export import png_bytes, skin_color
+    from .mesh_export import skin_color
 
     mesh = mesh or load_generic_mesh()
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -161,8 +224,12 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     colors = srgb_to_linear(appearance_colors(mesh, appearance))
     normals = vertex_normals(vertices, mesh.triangles, mesh.n_vertices).astype(np.float32)
     b = GLBBuilder()
-    nodes, meshes, materials, extra = [], [], [], {}
+    images = GLBImages(b)
+    nodes, meshes, materials = [], [], []
+    skipped = left_out(mesh)
     for name, uniq, local in material_parts(mesh):
+        if name in skipped:
+            continue
         style = styles.get(name)
         used = uniq[:, 0]
         alpha = style.alpha if style else 1.0
@@ -177,14 +244,10 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
             rgba = np.rint(np.c_[colors[used], np.ones(len(used))] * 255).astype(np.uint8)
             attrs["COLOR_0"] = b.add(rgba, "VEC4", UNSIGNED_BYTE, ARRAY_BUFFER, normalized=True)
         else:
-            uv = mesh.uvs[uniq[:, 1]].astype(np.float32)
-            uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
-            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", FLOAT, ARRAY_BUFFER)
-            if texture is not None and name == TEXTURED_MATERIAL:
-                extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
-                         "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
-                         "textures": [{"sampler": 0, "source": 0}]}
-                pbr["baseColorTexture"] = {"index": 0, "texCoord": 0}
+            attrs["TEXCOORD_0"] = b.add(skin_uvs(mesh, name, uniq[:, 1]), "VEC2", FLOAT, ARRAY_BUFFER)
+            image = base_color_map(mesh, name, appearance, texture)
+            if image is not None:  # a photo's skin, or the skin's painted brows and cavities
+                pbr["baseColorTexture"] = {"index": images.index(image), "texCoord": 0}
             elif style is not None:  # one colour per material (the skin's from the appearance), linear
                 pbr["baseColorFactor"] = [*(float(c) for c in srgb_to_linear(skin_color(name, style, appearance))),
                                           alpha]
@@ -197,9 +260,9 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
             primitive["material"] = len(materials) - 1
         meshes.append({"name": name, "primitives": [primitive]})
         nodes.append({"name": name, "mesh": len(meshes) - 1})
-    doc = {"asset": {"version": "2.0", "generator": "Face Studio"}, "scene": 0,
+    doc = {"asset": asset(skipped), "scene": 0,
            "scenes": [{"nodes": list(range(len(nodes)))}], "nodes": nodes, "meshes": meshes,
-           "materials": materials, **extra}
+           "materials": materials, **images.fields()}
     return glb_container(doc, b)
 
 

@@ -18,9 +18,9 @@ from typing import Iterable
 import numpy as np
 
 from ..base.atomic import write_bytes_atomic
-from ..generic.painting import TEXTURED_MATERIAL, appearance_colors
-from .glb import FLOAT, UINT, GLB_SCALE, GLBBuilder, glb_container, material_parts
-from .mesh_export import png_bytes
+from ..generic.painting import appearance_colors
+from .glb import (FLOAT, UINT, GLB_SCALE, GLBBuilder, GLBImages, asset, base_color_map, glb_container, left_out,
+                  material_parts, skin_uvs)
 from ..generic.appearance import load_materials, srgb_to_linear
 from ..generic.mesh import vertex_normals
 from ..animation.rig import RigState
@@ -116,7 +116,8 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
     fields : (K, V, 3) float
         Morph-target displacements (mm).
     texture : (S, S, 3) uint8, optional
-        The face skin's colour map (a photo face).
+        The face skin's colour map (a photo face); without it, and for the back of
+        the head, the skin's painted colours' maps.
     origin : (3,) float, optional
         Subtracted from the positions (m): the head node's pivot.
 
@@ -124,24 +125,27 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
     -------
     primitives, materials : list of dict
     extra : dict
-        The document's images, textures and samplers (empty without a texture).
+        The document's asset, images, textures and samplers.
     """
     styles, _ = load_materials()
     colors = appearance_colors(mesh, appearance)
     origin = np.zeros(3) if origin is None else origin
-    gl_materials, primitives, extra = [], [], {}
+    gl_materials, primitives = [], []
+    images = GLBImages(b)
     tris, tmat = mesh.triangles, mesh.triangle_material
     # smooth normals (without them glTF viewers shade flat) and each target's change of them
     # (where a shape bends the skin, its shading follows)
     normals = vertex_normals(rest, tris, mesh.n_vertices).astype(np.float32)
     normal_deltas = [vertex_normals(rest + field, tris, mesh.n_vertices).astype(np.float32) - normals
                      for field in fields]
+    skipped = left_out(mesh)
     for k, name in enumerate(mesh.materials):
         sel = tmat == k
-        if not sel.any():
+        if not sel.any() or name in skipped:
             continue
         style = styles.get(name)
-        textured = texture is not None and name == TEXTURED_MATERIAL
+        image = base_color_map(mesh, name, appearance, texture)
+        textured = image is not None
         if textured:  # a glTF vertex has one uv: the vertices split on uv seams, as the still GLB's
             uniq, local = next((u, t) for n, u, t in material_parts(mesh) if n == name)
             used, uv_rows = uniq[:, 0], uniq[:, 1]
@@ -155,14 +159,9 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
             "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": style.metallic if style else 0.0,
             "roughnessFactor": style.roughness if style else 0.5},
             "alphaMode": "BLEND" if alpha < 1 else "OPAQUE", "doubleSided": alpha < 1}
-        if textured:
-            uv = mesh.uvs[uv_rows].astype(np.float32)
-            uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image
-            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", FLOAT, 34962)
-            extra = {"images": [{"bufferView": b.add_bytes(png_bytes(texture)), "mimeType": "image/png"}],
-                     "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
-                     "textures": [{"sampler": 0, "source": 0}]}
-            material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0, "texCoord": 0}
+        if textured:  # a photo's skin, or the skin's painted brows and cavities
+            attrs["TEXCOORD_0"] = b.add(skin_uvs(mesh, name, uv_rows), "VEC2", FLOAT, 34962)
+            material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": images.index(image), "texCoord": 0}
         else:
             # the painted colours (eyes, brows, mouth) as linear COLOR_0 over a white base
             rgba = np.c_[srgb_to_linear(colors[used]), np.full(len(used), alpha)].astype(np.float32)
@@ -174,7 +173,7 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
         gl_materials.append(material)
         primitives.append({"attributes": attrs, "indices": idx, "material": len(gl_materials) - 1,
                            "targets": targets})
-    return primitives, gl_materials, extra
+    return primitives, gl_materials, {**images.fields(), "asset": asset(skipped)}
 
 
 def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appearance=None) -> bytes:
@@ -190,12 +189,11 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appeara
     times = (np.arange(len(weights)) / float(fps)).astype(np.float32)
     b = GLBBuilder()
     pivot = rig.head_pivot * GLB_SCALE
-    primitives, gl_materials, _ = _primitives(b, rig.rest, rig.mesh, fields, appearance, origin=pivot)
+    primitives, gl_materials, extra = _primitives(b, rig.rest, rig.mesh, fields, appearance, origin=pivot)
     t_acc = b.add(times, "SCALAR", FLOAT, minmax=True)
     w_acc = b.add(weights.reshape(-1), "SCALAR", FLOAT)
     q_acc = b.add(quats, "VEC4", FLOAT)
     doc = {
-        "asset": {"version": "2.0", "generator": "Face Studio"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
         "nodes": [{"name": "head", "mesh": 0, "translation": pivot.tolist()}],
@@ -207,6 +205,7 @@ def animated_glb_bytes(animator, states: Iterable[RigState], fps: float, appeara
             {"input": t_acc, "output": q_acc, "interpolation": "LINEAR"}],
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}},
                          {"sampler": 1, "target": {"node": 0, "path": "rotation"}}]}],
+        **extra,
     }
     return glb_container(doc, b)
 
@@ -228,7 +227,6 @@ def blendshape_glb_bytes(rest: np.ndarray, mesh, names: list[str], fields: np.nd
     b = GLBBuilder()
     primitives, gl_materials, extra = _primitives(b, rest, mesh, fields, appearance, texture)
     doc = {
-        "asset": {"version": "2.0", "generator": "Face Studio"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
         "nodes": [{"name": "head", "mesh": 0}],

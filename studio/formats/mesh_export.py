@@ -126,7 +126,7 @@ def png_bytes(texture: np.ndarray) -> bytes:
         future = _PNG_MEMO.get(key)
         mine = future is None
         if mine:
-            if len(_PNG_MEMO) >= 2:
+            if len(_PNG_MEMO) >= 4:  # a photo face's skin and the painted maps
                 _PNG_MEMO.clear()
             future = _PNG_MEMO[key] = Future()
     if mine:

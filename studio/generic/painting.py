@@ -20,6 +20,9 @@ TEXTURED_MATERIAL = "M_Face"
 
 #: Brow polylines (subject's left, right): inner corner, uppermost point, outer corner.
 BROWS = (("4.1", "4.3", "4.5"), ("4.2", "4.4", "4.6"))
+#: The skin's materials; their painted colours (the brows on the face, the cavities of
+#: the nostrils, ears and mouth on the back of the head's tile) go to the exports as
+#: base-colour maps (:func:`painted_texture`).
 SKIN_MATERIALS = ("M_Face", "M_BackHead")
 
 
@@ -135,3 +138,91 @@ def appearance_colors(mesh: GenericMesh, appearance: Appearance | None = None) -
 
 
 _COLORS: dict[tuple, tuple] = {}
+
+
+#: Width and height of a painted base-colour map (texels): the brows' edges and
+#: the lips' line stay sharp at the face's 1024² (about 0.25 mm a texel).
+PAINTED_TEXTURE_SIZE = 1024
+
+
+def painted_texture(mesh: GenericMesh, appearance: Appearance | None = None, material: str = "M_Face",
+                    size: int = PAINTED_TEXTURE_SIZE) -> np.ndarray:
+    """A look's painted colours (:func:`appearance_colors`) baked into a material's UV tile.
+
+    The vertex colours are interpolated over each texel's triangle; texels just
+    outside the layout's islands copy the nearest covered one (no seam under
+    filtering), the rest take the tile's mean colour. The same for every face
+    of one look (the paint is on the generic face), so it is cached, in memory
+    and on disk (:mod:`studio.base.cache`).
+
+    Parameters
+    ----------
+    mesh : GenericMesh
+    appearance : Appearance, optional
+    material : str
+        One of ``mesh.materials`` with triangles.
+    size : int
+        Texels per side.
+
+    Returns
+    -------
+    (size, size, 3) uint8, read-only
+        sRGB, row 0 at v = 1 (an image's top).
+    """
+    a = appearance or Appearance()
+    key = (id(mesh), material, int(size), None if a.skin_color is None else tuple(map(float, a.skin_color)),
+           None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
+    cached = _TEXTURES.get(key)
+    if cached is not None and cached[0] is mesh:
+        return cached[1]
+    out = _painted_map(mesh, a, material, int(size))
+    out.setflags(write=False)
+    if len(_TEXTURES) > 16:
+        _TEXTURES.clear()
+    _TEXTURES[key] = (mesh, out)
+    return out
+
+
+_TEXTURES: dict[tuple, tuple] = {}
+
+
+def _bake(mesh: GenericMesh, appearance: Appearance, material: str, size: int) -> np.ndarray:
+    from .uv_layout import raster_of
+
+    r = raster_of(mesh, size, material)
+    colors = appearance_colors(mesh, appearance).astype(np.float32)
+    bary = r.bary.astype(np.float32)
+    # corner by corner in float32: a fifth of an einsum's time over a million texels
+    texels = sum(bary[:, k, None] * colors[r.corners[:, k]] for k in range(3))
+    image = np.empty((size * size, 3), dtype=np.float32)
+    image[:] = texels.mean(axis=0) if len(texels) else colors.mean(axis=0)
+    image[r.rows * size + r.cols] = texels
+    image[r.ring] = image[r.ring_source]
+    return np.clip(np.rint(image * 255), 0, 255).astype(np.uint8).reshape(size, size, 3)
+
+
+def _painted_map(mesh: GenericMesh, appearance: Appearance, material: str, size: int) -> np.ndarray:
+    """:func:`_bake`, from the disk cache when this look's map was baked before: a
+    command writing one face's GLB then needs neither the UV raster (80 MB of arrays
+    to read) nor the bake (0.2 s in all)."""
+    import sys
+
+    from ..base.cache import Artifact, array_digest, artifact_key, load_or_build
+    from ..base.paths import generic_face_dir
+    from . import appearance as appearance_module, uv_layout
+
+    layout = _LAYOUTS.get(id(mesh))
+    if layout is None or layout[0] is not mesh:
+        layout = _LAYOUTS[id(mesh)] = (mesh, array_digest(mesh.vertices, mesh.triangles, mesh.triangle_uvs, mesh.uvs,
+                                                          mesh.triangle_material))
+    look = [None if appearance.skin_color is None else [float(c) for c in appearance.skin_color],
+            None if appearance.iris_color is None else [float(c) for c in appearance.iris_color],
+            float(appearance.eyebrow_thickness)]
+    key = artifact_key("painted-map", 1, [generic_face_dir() / "materials.toml", generic_face_dir() / "feature_points.toml"],
+                       [sys.modules[__name__], appearance_module, uv_layout], [size, material, layout[1], look])
+    arrays = load_or_build(Artifact("painted-map", key, lambda: {"image": _bake(mesh, appearance, material, size)},
+                                    f"the painted colours' {size}² map of {material} for this look"))
+    return np.asarray(arrays["image"])
+
+
+_LAYOUTS: dict[int, tuple] = {}

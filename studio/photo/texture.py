@@ -14,17 +14,17 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import Future
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from PIL import Image, ImageDraw
-from scipy.ndimage import binary_dilation, distance_transform_edt, map_coordinates, maximum_filter
+from scipy.ndimage import distance_transform_edt, map_coordinates, maximum_filter
 from scipy.spatial import cKDTree
 
 from ..calibration.untangle import triangle_normals
 from ..base.errors import StudioError
 from ..generic.mesh import GenericMesh
+from ..generic.uv_layout import SKIN, UVRaster, raster_of
 from .fit import PhotoFit
 
 #: Width and height of the photo texture's skin tile, texels.
@@ -44,54 +44,6 @@ PHOTO_TEXTURE_FOREHEAD_START = 0.05
 PHOTO_TEXTURE_SKIN_LUMINANCE_RATIO = 1.5
 PHOTO_TEXTURE_SKIN_HUE = 0.15
 
-SKIN = "M_Face"  #: the material whose UV tile the photo is baked into
-
-
-@dataclass(frozen=True)
-class UVRaster:
-    """Which triangle and where in it each covered texel lies.
-
-    Attributes
-    ----------
-    size : int
-    rows, cols : (N,) int
-        Texel positions (row 0 at the top: v = 1).
-    corners : (N, 3) int
-        The triangle's vertex indices.
-    bary : (N, 3) float
-        Barycentric weights of the texel centre.
-    ring, ring_source : (R,) int
-        Flat indices of the texels just outside the layout's islands, and of
-        the covered texel nearest each (filled from it: no seams under filtering).
-    """
-
-    size: int
-    rows: np.ndarray
-    cols: np.ndarray
-    corners: np.ndarray
-    bary: np.ndarray
-    ring: np.ndarray
-    ring_source: np.ndarray
-
-
-@lru_cache(maxsize=2)
-def _raster_cached(mesh_id: int, size: int, mesh: GenericMesh) -> UVRaster:
-    """The raster of a mesh's UV layout, from the disk cache when it was made before
-    (about 1.5 s to make; :mod:`studio.base.cache`), keyed by the layout's arrays."""
-    import sys
-
-    from ..base.cache import Artifact, array_digest, artifact_key, load_or_build
-
-    def build() -> dict[str, np.ndarray]:
-        r = rasterize_uv(mesh, size)
-        return {"rows": r.rows, "cols": r.cols, "corners": r.corners, "bary": r.bary, "ring": r.ring,
-                "ring_source": r.ring_source}
-
-    layout = array_digest(mesh.triangles, mesh.triangle_uvs, mesh.uvs, mesh.triangle_material,
-                          np.array([mesh.material_index(SKIN)]))
-    key = artifact_key("uv-raster", 1, modules=[sys.modules[__name__]], parts=[size, layout])
-    a = load_or_build(Artifact("uv-raster", key, build, f"the skin's UV raster ({size}²)"))
-    return UVRaster(size, a["rows"], a["cols"], a["corners"], a["bary"], a["ring"], a["ring_source"])
 
 
 _prefetched: dict[tuple[int, int], Future] = {}
@@ -112,7 +64,7 @@ def prefetch(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> None:
 
     def work() -> None:
         try:
-            future.set_result((_raster_cached(id(mesh), int(size), mesh), mirror_vertices(mesh)))
+            future.set_result((raster_of(mesh, int(size), SKIN), mirror_vertices(mesh)))
         except BaseException as exc:  # noqa: BLE001 - uv_raster makes it again and reports it
             future.set_exception(exc)
 
@@ -120,7 +72,7 @@ def prefetch(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> None:
 
 
 def uv_raster(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> UVRaster:
-    """:func:`rasterize_uv`, cached per mesh and size."""
+    """The face skin's :func:`~studio.generic.uv_layout.raster_of`, waiting for a :func:`prefetch`."""
     with _prefetch_lock:
         pending = _prefetched.pop((id(mesh), int(size)), None)
     if pending is not None:
@@ -128,55 +80,7 @@ def uv_raster(mesh: GenericMesh, size: int = PHOTO_TEXTURE_SIZE) -> UVRaster:
             return pending.result()[0]
         except Exception:  # noqa: BLE001 - made again here, where a failure is raised
             pass
-    return _raster_cached(id(mesh), int(size), mesh)
-
-
-def rasterize_uv(mesh: GenericMesh, size: int) -> UVRaster:
-    """Rasterise the skin's triangles in UV space (vectorised, in chunks)."""
-    k = mesh.material_index(SKIN)
-    sel = mesh.triangle_material == k
-    tris, tuv = mesh.triangles[sel], mesh.triangle_uvs[sel]
-    uv = mesh.uvs[tuv].astype(np.float64)  # (T, 3, 2)
-    px = np.stack([uv[..., 0] * size, (1.0 - uv[..., 1]) * size], axis=-1) - 0.5  # texel-centre coordinates
-    lo = np.floor(px.min(axis=1)).astype(int)
-    hi = np.ceil(px.max(axis=1)).astype(int)
-    span = hi - lo + 1
-    rows, cols, corners, barys = [], [], [], []
-    covered = np.zeros((size, size), dtype=bool)
-    # bucket triangles by bbox size so each chunk's candidate grid is small
-    for wmax in (4, 8, 16, 32, 64, 1 << 12):
-        pick = np.flatnonzero((span.max(axis=1) <= wmax) & (span.max(axis=1) > wmax // 2 if wmax > 4 else True))
-        if not len(pick):
-            continue
-        for chunk in np.array_split(pick, max(1, len(pick) * wmax * wmax // 2_000_000)):
-            gx, gy = np.meshgrid(np.arange(wmax), np.arange(wmax))
-            cx = lo[chunk, 0, None] + gx.ravel()[None]
-            cy = lo[chunk, 1, None] + gy.ravel()[None]
-            a, b, c = px[chunk, 0, None, :], px[chunk, 1, None, :], px[chunk, 2, None, :]
-            v0, v1 = b - a, c - a
-            p = np.stack([cx, cy], axis=-1) - a
-            den = v0[..., 0] * v1[..., 1] - v0[..., 1] * v1[..., 0]
-            den = np.where(np.abs(den) < 1e-12, np.nan, den)
-            w1 = (p[..., 0] * v1[..., 1] - p[..., 1] * v1[..., 0]) / den
-            w2 = (v0[..., 0] * p[..., 1] - v0[..., 1] * p[..., 0]) / den
-            w0 = 1.0 - w1 - w2
-            inside = (w0 >= -1e-6) & (w1 >= -1e-6) & (w2 >= -1e-6) & (cx >= 0) & (cx < size) & (cy >= 0) & (cy < size)
-            t, j = np.nonzero(inside)
-            rows.append(cy[t, j])
-            cols.append(cx[t, j])
-            corners.append(tris[chunk[t]])
-            barys.append(np.stack([w0[t, j], w1[t, j], w2[t, j]], axis=1))
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    corners, barys = np.concatenate(corners), np.concatenate(barys)
-    # a texel on a shared edge: keep it once
-    _, first = np.unique(rows * size + cols, return_index=True)
-    covered[rows[first], cols[first]] = True
-    ring = binary_dilation(covered, iterations=3) & ~covered
-    _, (ii, jj) = distance_transform_edt(~covered, return_indices=True)
-    ring_flat = np.flatnonzero(ring)
-    source = ii.ravel()[ring_flat] * size + jj.ravel()[ring_flat]
-    return UVRaster(size, rows[first], cols[first], corners[first], np.clip(barys[first], 0.0, 1.0),
-                    ring_flat, source)
+    return raster_of(mesh, int(size), SKIN)
 
 
 @lru_cache(maxsize=2)
