@@ -30,6 +30,13 @@ def test_obj_keeps_vertex_order_quads_and_materials(tmp_path, face_vertices, mes
         assert f"usemtl {name}" in text and f"newmtl {name}" in mtl.read_text()
     scene = trimesh.load(obj, process=False)
     assert len(scene.geometry) == len(mesh.materials)
+    # smooth vertex normals: one per vertex, vertex k's is vn k in every face corner
+    from studio.generic.mesh import vertex_normals
+
+    vn = np.array([line.split()[1:] for line in text.splitlines() if line.startswith("vn ")], dtype=float)
+    np.testing.assert_allclose(vn, vertex_normals(face_vertices, mesh.triangles, mesh.n_vertices), atol=6e-6)
+    corners = [c.split("/") for f in faces[:500] + faces[-500:] for c in f.split()[1:]]
+    assert all(len(c) == 3 and c[0] == c[2] for c in corners)
 
 
 def test_glb_is_in_metres_with_every_rendered_material(tmp_path, face_vertices, mesh):

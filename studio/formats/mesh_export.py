@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..generic.mesh import GenericMesh, load_generic_mesh
+from ..generic.mesh import GenericMesh, load_generic_mesh, vertex_normals
 from ..generic.appearance import Appearance, load_materials
 from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors
 from ..base.atomic import write_bytes_atomic
@@ -42,12 +42,16 @@ def _clean(values: np.ndarray, decimals: int) -> np.ndarray:
 
 
 def obj_text(vertices: np.ndarray, mesh: GenericMesh, mtl_name: str) -> str:
-    """Wavefront OBJ text (quads kept, UVs, one group per material)."""
+    """Wavefront OBJ text (quads kept, UVs, smooth vertex normals, one group per material)."""
     out = io.StringIO()
     out.write("# Face Studio calibrated face (generic-face topology: ICT Face Model Light)\n")
     out.write("# units: millimetres; +x the subject's left, +y up, +z out of the face\n")
     out.write(f"mtllib {mtl_name}\n")
     out.write(_fmt_rows("v", _clean(vertices, 4), "%.4f"))
+    # one smooth normal per vertex (the GLB's: area-weighted over the whole head), so that
+    # importers shade it smooth rather than guess; vertex k's normal is vn k
+    normals = vertex_normals(np.asarray(vertices, dtype=np.float64), mesh.triangles, mesh.n_vertices)
+    out.write(_fmt_rows("vn", _clean(normals, 5), "%.5f"))
     out.write(_obj_layout(id(mesh), mesh))
     return out.getvalue()
 
@@ -75,14 +79,15 @@ def _obj_layout(mesh_id: int, mesh: GenericMesh) -> str:
                 n = 4 if quad else 3
                 if not part.any():
                     continue
-                pairs = np.stack([faces[part][:, :n], fuv[part][:, :n]], axis=2).reshape(-1, 2 * n)
-                line = "f " + " ".join(["%d/%d"] * n) + "\n"
+                corners = np.stack([faces[part][:, :n], fuv[part][:, :n], faces[part][:, :n]], axis=2)
+                pairs = corners.reshape(-1, 3 * n)
+                line = "f " + " ".join(["%d/%d/%d"] * n) + "\n"
                 out.write((line * len(pairs)) % tuple(pairs.ravel().tolist()))
         return {"text": np.frombuffer(out.getvalue().encode("ascii"), dtype=np.uint8)}
 
     layout = array_digest(mesh.uvs, mesh.faces, mesh.face_uvs, mesh.face_material,
                           np.frombuffer("\n".join(mesh.materials).encode(), dtype=np.uint8))
-    key = artifact_key("obj-layout", 1, modules=[sys.modules[__name__]], parts=[layout])
+    key = artifact_key("obj-layout", 2, modules=[sys.modules[__name__]], parts=[layout])
     arrays = load_or_build(Artifact("obj-layout", key, build, "the OBJ layout of the generic face"))
     return arrays["text"].tobytes().decode("ascii")
 
