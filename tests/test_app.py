@@ -163,7 +163,7 @@ def test_downloads_are_valid_files(studio):
     np.testing.assert_allclose(doc.points, face.fdps, atol=1e-4)
     assert dict(doc.appearance.names) == {"skin_tone": "tan", "eye_color": "green"}
     with zipfile.ZipFile(io.BytesIO(files.obj_zip)) as z:
-        assert sorted(z.namelist()) == ["mine.mtl", "mine.obj"]
+        assert sorted(z.namelist()) == ["mine.mtl", "mine.obj", "mine_head.png", "mine_skin.png"]
         obj = z.read("mine.obj").decode()
     assert "mtllib mine.mtl" in obj and obj.count("\nv ") == studio.mesh.n_vertices
     glb = trimesh.load(io.BytesIO(files.glb), file_type="glb", force="scene")
@@ -235,7 +235,7 @@ def test_photo_face_from_uploaded_bytes(studio, tmp_path):
     assert made.provenance.kind == "photo" and made.texture is not None and made.name == "me"
     files = state.downloads(made, "me")
     with zipfile.ZipFile(io.BytesIO(files.obj_zip)) as z:
-        assert sorted(z.namelist()) == ["me.mtl", "me.obj", "me_skin.png"]
+        assert sorted(z.namelist()) == ["me.mtl", "me.obj", "me_head.png", "me_skin.png"]
     length = int.from_bytes(files.glb[12:16], "little")
     assert json.loads(files.glb[20:20 + length]).get("images")
     p = mesh_payload(made)

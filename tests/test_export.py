@@ -19,7 +19,7 @@ def face_vertices(calibrator, random_sets):
 
 
 def test_obj_keeps_vertex_order_quads_and_materials(tmp_path, face_vertices, mesh):
-    obj, mtl = write_obj(tmp_path / "f.obj", face_vertices, mesh)
+    obj, mtl, *_maps = write_obj(tmp_path / "f.obj", face_vertices, mesh)
     text = obj.read_text()
     v = np.array([line.split()[1:] for line in text.splitlines() if line.startswith("v ")], dtype=float)
     np.testing.assert_allclose(v, face_vertices, atol=6e-5)
@@ -37,6 +37,26 @@ def test_obj_keeps_vertex_order_quads_and_materials(tmp_path, face_vertices, mes
     np.testing.assert_allclose(vn, vertex_normals(face_vertices, mesh.triangles, mesh.n_vertices), atol=6e-6)
     corners = [c.split("/") for f in faces[:500] + faces[-500:] for c in f.split()[1:]]
     assert all(len(c) == 3 and c[0] == c[2] for c in corners)
+
+
+def test_obj_carries_the_skins_base_colour_maps(tmp_path, face_vertices, mesh):
+    from PIL import Image
+
+    from studio.generic.painting import painted_texture
+
+    written = write_obj(tmp_path / "f.obj", face_vertices, mesh)
+    assert sorted(p.name for p in written) == ["f.mtl", "f.obj", "f_head.png", "f_skin.png"]
+    mtl = (tmp_path / "f.mtl").read_text()
+    assert "map_Kd f_skin.png" in mtl and "map_Kd f_head.png" in mtl
+    for name, material in (("f_skin.png", "M_Face"), ("f_head.png", "M_BackHead")):
+        assert np.array_equal(np.asarray(Image.open(tmp_path / name)), painted_texture(mesh, None, material))
+    # the mapped materials' uvs within their own images (the ICT layout's tiles along u brought to 0..1)
+    vt = np.array([line.split()[1:] for line in (tmp_path / "f.obj").read_text().splitlines()
+                   if line.startswith("vt ")], dtype=float)
+    for material in ("M_Face", "M_BackHead"):
+        used = mesh.face_uvs[mesh.face_material == mesh.material_index(material)]
+        used = np.unique(used[used >= 0])
+        assert vt[used].min() >= 0.0 and vt[used].max() <= 1.0, material
 
 
 def test_glb_is_in_metres_with_every_rendered_material(tmp_path, face_vertices, mesh):

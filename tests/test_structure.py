@@ -154,8 +154,8 @@ def test_one_serializer_for_the_cli_the_app_and_crowds(face, tmp_path, capsys):
     """The files the CLI writes are the bytes the serializer makes; an upload of
     the FDP file makes the same face again."""
     files = face_files(face, FACE_FORMATS, 64)
-    assert list(files) == ["face_0000.fdp.json", "face_0000.obj", "face_0000.mtl", "face_0000.glb",
-                           "face_0000.ply", "face_0000.png"]
+    assert list(files) == ["face_0000.fdp.json", "face_0000.obj", "face_0000.mtl", "face_0000_skin.png",
+                           "face_0000_head.png", "face_0000.glb", "face_0000.ply", "face_0000.png"]
     code, _, err = run_cli(capsys, "random", "--seed", 5, "--sigma", 2.0, "--size", 64, "--out", tmp_path / "r")
     assert code == 0, err
     for name, data in files.items():
@@ -170,7 +170,7 @@ def test_a_photo_faces_skin_comes_back_with_it(face, tmp_path, rng):
     photo = face.replace(texture=texture, name="me",
                          provenance=PhotoProvenance(photo="me.jpg", landmarks="file me.pts", texture_from_photo=0.5))
     names = write_face_files(photo, tmp_path, ("fdp", "obj"))
-    assert names == ["me.fdp.json", "me.obj", "me.mtl", "me_skin.png"]
+    assert names == ["me.fdp.json", "me.obj", "me.mtl", "me_skin.png", "me_head.png"]
     back = read_face(tmp_path / "me.fdp.json", face.context)
     assert back.name == "me" and np.array_equal(back.texture, texture)
     assert back.provenance.texture_from_photo == 0.5

@@ -292,12 +292,12 @@ class Downloads:
 
 
 def downloads(face: Face, name: str) -> Downloads:
-    """The face's FDP file, OBJ+MTL (zipped, with the skin texture of a photo face), GLB, PLY
+    """The face's FDP file, OBJ+MTL (zipped, with the skin's images), GLB, PLY
     and PNG picture."""
     files = face_files(face, FACE_FORMATS, 512, name=name)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for file_name in (f"{name}.obj", f"{name}.mtl", f"{name}_skin.png"):
+        for file_name in (f"{name}.obj", f"{name}.mtl", f"{name}_skin.png", f"{name}_head.png"):
             if file_name in files:
                 z.writestr(file_name, files[file_name])
     return Downloads(files[f"{name}.fdp.json"], buf.getvalue(), files[f"{name}.glb"], files[f"{name}.ply"],

@@ -7,7 +7,8 @@ crowd's shards, so a face's files are the same bytes whichever made them.
 Files of a face named ``NAME``:
 
 - ``fdp``: ``NAME.fdp.json`` (:mod:`.fdp_file`);
-- ``obj``: ``NAME.obj`` + ``NAME.mtl`` (+ ``NAME_skin.png`` with a photo texture);
+- ``obj``: ``NAME.obj`` + ``NAME.mtl`` + ``NAME_skin.png`` and ``NAME_head.png`` (the skin's
+  base colours: a photo face's texture, else its painted colours);
 - ``glb``: ``NAME.glb`` (binary glTF 2.0, metres);
 - ``ply``: ``NAME.ply`` (binary, vertex colours);
 - ``png``: ``NAME.png``, front and three-quarter views side by side.

@@ -19,7 +19,8 @@ import numpy as np
 
 from ..generic.mesh import GenericMesh, load_generic_mesh, vertex_normals
 from ..generic.appearance import Appearance, load_materials
-from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors
+from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors, painted_texture
+from ..generic.uv_layout import uv_tile
 from ..base.atomic import write_bytes_atomic
 from .png import png_data
 
@@ -67,7 +68,14 @@ def _obj_layout(mesh_id: int, mesh: GenericMesh) -> str:
 
     def build() -> dict[str, np.ndarray]:
         out = io.StringIO()
-        out.write(_fmt_rows("vt", _clean(mesh.uvs, 6), "%.6f"))
+        # each material's uvs in its own texture's [0, 1] (the ICT layout tiles them along u)
+        uvs = mesh.uvs.astype(np.float64).copy()
+        for k, name in enumerate(mesh.materials):
+            rows = np.unique(mesh.face_uvs[mesh.face_material == k])
+            rows = rows[rows >= 0]
+            if len(rows):
+                uvs[rows, 0] -= uv_tile(mesh, name)
+        out.write(_fmt_rows("vt", _clean(uvs, 6), "%.6f"))
         faces, fuv, fmat = mesh.faces + 1, mesh.face_uvs + 1, mesh.face_material
         for k, name in enumerate(mesh.materials):
             sel = fmat == k
@@ -87,7 +95,7 @@ def _obj_layout(mesh_id: int, mesh: GenericMesh) -> str:
 
     layout = array_digest(mesh.uvs, mesh.faces, mesh.face_uvs, mesh.face_material,
                           np.frombuffer("\n".join(mesh.materials).encode(), dtype=np.uint8))
-    key = artifact_key("obj-layout", 2, modules=[sys.modules[__name__]], parts=[layout])
+    key = artifact_key("obj-layout", 3, modules=[sys.modules[__name__]], parts=[layout])
     arrays = load_or_build(Artifact("obj-layout", key, build, "the OBJ layout of the generic face"))
     return arrays["text"].tobytes().decode("ascii")
 
@@ -99,19 +107,30 @@ def skin_color(name: str, style, appearance: Appearance | None):
     return style.color
 
 
-def mtl_text(appearance: Appearance | None = None, skin_texture: str | None = None) -> str:
+def mtl_text(appearance: Appearance | None = None, maps: dict[str, str] | None = None) -> str:
     """MTL text with one entry per ICT material (colours sRGB; the skin's from the
-    appearance; ``skin_texture``: an image file for the face skin, ``map_Kd``)."""
+    appearance; ``maps``: material name to the image file of its base colour, ``map_Kd``,
+    over a white ``Kd``)."""
     styles, _ = load_materials()
+    maps = maps or {}
     lines = ["# Face Studio materials (sRGB colours; see generic_face/materials.toml)"]
     for name, s in styles.items():
         shininess = (1.0 - s.roughness) ** 2 * 900 + 10
-        textured = skin_texture is not None and name == TEXTURED_MATERIAL
-        kd = (1.0, 1.0, 1.0) if textured else skin_color(name, s, appearance)
+        kd = (1.0, 1.0, 1.0) if name in maps else skin_color(name, s, appearance)
         lines += [f"newmtl {name}", "Ka 0 0 0", "Kd %.4f %.4f %.4f" % kd, "Ks 0.04 0.04 0.04",
                   f"Ns {shininess:.1f}", f"d {s.alpha:.3f}", "illum 2"]
-        lines += [f"map_Kd {skin_texture}", ""] if textured else [""]
+        lines += [f"map_Kd {maps[name]}", ""] if name in maps else [""]
     return "\n".join(lines)
+
+
+def skin_maps(stem: str, mesh: GenericMesh, appearance: Appearance | None,
+              texture: np.ndarray | None) -> dict[str, tuple[str, np.ndarray]]:
+    """The OBJ's base-colour images by material: ``<stem>_skin.png`` for the face (a
+    photo face's texture, else its painted colours) and ``<stem>_head.png`` for the
+    back of the head (painted)."""
+    face = texture if texture is not None else painted_texture(mesh, appearance, TEXTURED_MATERIAL)
+    return {TEXTURED_MATERIAL: (f"{stem}_skin.png", face),
+            "M_BackHead": (f"{stem}_head.png", painted_texture(mesh, appearance, "M_BackHead"))}
 
 
 #: the last textures encoded (or being encoded), by their bytes' digest: a face's
@@ -146,21 +165,21 @@ def png_bytes(texture: np.ndarray) -> bytes:
 
 def obj_files(stem: str, vertices: np.ndarray, mesh: GenericMesh | None = None,
               appearance: Appearance | None = None, texture: np.ndarray | None = None) -> dict[str, bytes]:
-    """The OBJ's files by name: ``<stem>.obj``, ``<stem>.mtl`` and, with a skin
-    texture, ``<stem>_skin.png`` (which the MTL refers to)."""
+    """The OBJ's files by name: ``<stem>.obj``, ``<stem>.mtl`` and the skin's base-colour
+    images it refers to, ``<stem>_skin.png`` and ``<stem>_head.png`` (:func:`skin_maps`)."""
     mesh = mesh or load_generic_mesh()
-    skin = f"{stem}_skin.png" if texture is not None else None
+    maps = skin_maps(stem, mesh, appearance, texture)
     files = {f"{stem}.obj": obj_text(vertices, mesh, f"{stem}.mtl").encode("utf-8"),
-             f"{stem}.mtl": mtl_text(appearance, skin).encode("utf-8")}
-    if skin:
-        files[skin] = png_bytes(texture)
+             f"{stem}.mtl": mtl_text(appearance, {k: name for k, (name, _) in maps.items()}).encode("utf-8")}
+    for name, image in maps.values():
+        files[name] = png_bytes(image)
     return files
 
 
 def write_obj(path: str | Path, vertices: np.ndarray, mesh: GenericMesh | None = None,
               appearance: Appearance | None = None, texture: np.ndarray | None = None) -> list[Path]:
-    """Write ``path`` (.obj) and its ``.mtl`` beside it, atomically (and
-    ``<stem>_skin.png`` with a skin texture)."""
+    """Write ``path`` (.obj), its ``.mtl`` and the skin's images beside it, atomically
+    (:func:`obj_files`)."""
     path = Path(path)
     return [write_bytes_atomic(path.with_name(name), data)
             for name, data in obj_files(path.stem, vertices, mesh, appearance, texture).items()]

@@ -91,7 +91,7 @@ def run(studio: Studio, request: ExpressionMixRequest) -> ExpressionMixRun:
             written.append(f"{stem}.png")
         if "obj" in formats:
             write_obj(stage / f"{stem}.obj", vertices, face.mesh, face.appearance, face.texture)
-            written += [f"{stem}.obj", f"{stem}.mtl"] + ([f"{stem}_skin.png"] if face.texture is not None else [])
+            written += [f"{stem}.obj", f"{stem}.mtl", f"{stem}_skin.png", f"{stem}_head.png"]
         if "glb" in formats:
             write_glb(stage / f"{stem}.glb", vertices, face.mesh, face.appearance, face.texture)
             written.append(f"{stem}.glb")
