@@ -26,7 +26,7 @@ import numpy as np
 from ..base.atomic import write_bytes_atomic
 from ..generic.appearance import Appearance, load_materials, srgb_to_linear
 from ..generic.mesh import GenericMesh, load_generic_mesh, vertex_normals
-from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors, painted_texture
+from ..generic.painting import appearance_colors, base_color_maps
 from ..generic.uv_layout import uv_tile
 
 #: glTF's unit is the metre.
@@ -140,17 +140,6 @@ def left_out(mesh: GenericMesh) -> dict[str, str]:
             for name in mesh.materials if name in styles and not styles[name].render}
 
 
-def base_color_map(mesh: GenericMesh, name: str, appearance: Appearance | None,
-                   texture: np.ndarray | None) -> np.ndarray | None:
-    """The image a material's base colour comes from: a photo face's skin, else the
-    painted colours of a skin material, else none (one colour)."""
-    if texture is not None and name == TEXTURED_MATERIAL:
-        return texture
-    if name in SKIN_MATERIALS:
-        return painted_texture(mesh, appearance, name)
-    return None
-
-
 def asset(skipped: dict[str, str]) -> dict:
     """The document's ``asset``: glTF 2.0, the writer, the unit, what was left out."""
     return {"version": "2.0", "generator": "Face Studio",
@@ -227,6 +216,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
     images = GLBImages(b)
     nodes, meshes, materials = [], [], []
     skipped = left_out(mesh)
+    maps = base_color_maps(mesh, appearance, texture)
     for name, uniq, local in material_parts(mesh):
         if name in skipped:
             continue
@@ -245,7 +235,7 @@ def glb_bytes(vertices: np.ndarray, mesh: GenericMesh | None = None, appearance:
             attrs["COLOR_0"] = b.add(rgba, "VEC4", UNSIGNED_BYTE, ARRAY_BUFFER, normalized=True)
         else:
             attrs["TEXCOORD_0"] = b.add(skin_uvs(mesh, name, uniq[:, 1]), "VEC2", FLOAT, ARRAY_BUFFER)
-            image = base_color_map(mesh, name, appearance, texture)
+            image = maps.get(name)
             if image is not None:  # a photo's skin, or the skin's painted brows and cavities
                 pbr["baseColorTexture"] = {"index": images.index(image), "texCoord": 0}
             elif style is not None:  # one colour per material (the skin's from the appearance), linear

@@ -18,8 +18,8 @@ from typing import Iterable
 import numpy as np
 
 from ..base.atomic import write_bytes_atomic
-from ..generic.painting import appearance_colors
-from .glb import (FLOAT, UINT, GLB_SCALE, GLBBuilder, GLBImages, asset, base_color_map, glb_container, left_out,
+from ..generic.painting import appearance_colors, base_color_maps
+from .glb import (FLOAT, UINT, GLB_SCALE, GLBBuilder, GLBImages, asset, glb_container, left_out,
                   material_parts, skin_uvs)
 from ..generic.appearance import load_materials, srgb_to_linear
 from ..generic.mesh import vertex_normals
@@ -139,12 +139,13 @@ def _primitives(b: GLBBuilder, rest: np.ndarray, mesh, fields: np.ndarray, appea
     normal_deltas = [vertex_normals(rest + field, tris, mesh.n_vertices).astype(np.float32) - normals
                      for field in fields]
     skipped = left_out(mesh)
+    maps = base_color_maps(mesh, appearance, texture)
     for k, name in enumerate(mesh.materials):
         sel = tmat == k
         if not sel.any() or name in skipped:
             continue
         style = styles.get(name)
-        image = base_color_map(mesh, name, appearance, texture)
+        image = maps.get(name)
         textured = image is not None
         if textured:  # a glTF vertex has one uv: the vertices split on uv seams, as the still GLB's
             uniq, local = next((u, t) for n, u, t in material_parts(mesh) if n == name)

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..generic.mesh import GenericMesh, load_generic_mesh, vertex_normals
 from ..generic.appearance import Appearance, load_materials
-from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors, painted_texture
+from ..generic.painting import SKIN_MATERIALS, TEXTURED_MATERIAL, appearance_colors, base_color_maps
 from ..generic.uv_layout import uv_tile
 from ..base.atomic import write_bytes_atomic
 from .png import png_data
@@ -107,6 +107,10 @@ def skin_color(name: str, style, appearance: Appearance | None):
     return style.color
 
 
+#: The OBJ's base-colour image of each skin material: ``<stem>_<suffix>.png``.
+OBJ_MAP_SUFFIX = {TEXTURED_MATERIAL: "skin", "M_BackHead": "head"}
+
+
 def mtl_text(appearance: Appearance | None = None, maps: dict[str, str] | None = None) -> str:
     """MTL text with one entry per ICT material (colours sRGB; the skin's from the
     appearance; ``maps``: material name to the image file of its base colour, ``map_Kd``,
@@ -121,16 +125,6 @@ def mtl_text(appearance: Appearance | None = None, maps: dict[str, str] | None =
                   f"Ns {shininess:.1f}", f"d {s.alpha:.3f}", "illum 2"]
         lines += [f"map_Kd {maps[name]}", ""] if name in maps else [""]
     return "\n".join(lines)
-
-
-def skin_maps(stem: str, mesh: GenericMesh, appearance: Appearance | None,
-              texture: np.ndarray | None) -> dict[str, tuple[str, np.ndarray]]:
-    """The OBJ's base-colour images by material: ``<stem>_skin.png`` for the face (a
-    photo face's texture, else its painted colours) and ``<stem>_head.png`` for the
-    back of the head (painted)."""
-    face = texture if texture is not None else painted_texture(mesh, appearance, TEXTURED_MATERIAL)
-    return {TEXTURED_MATERIAL: (f"{stem}_skin.png", face),
-            "M_BackHead": (f"{stem}_head.png", painted_texture(mesh, appearance, "M_BackHead"))}
 
 
 #: the last textures encoded (or being encoded), by their bytes' digest: a face's
@@ -166,13 +160,16 @@ def png_bytes(texture: np.ndarray) -> bytes:
 def obj_files(stem: str, vertices: np.ndarray, mesh: GenericMesh | None = None,
               appearance: Appearance | None = None, texture: np.ndarray | None = None) -> dict[str, bytes]:
     """The OBJ's files by name: ``<stem>.obj``, ``<stem>.mtl`` and the skin's base-colour
-    images it refers to, ``<stem>_skin.png`` and ``<stem>_head.png`` (:func:`skin_maps`)."""
+    images it refers to (:func:`~studio.generic.painting.base_color_maps`):
+    ``<stem>_skin.png`` for the face (a photo face's texture, else its painted
+    colours) and ``<stem>_head.png`` for the back of the head."""
     mesh = mesh or load_generic_mesh()
-    maps = skin_maps(stem, mesh, appearance, texture)
+    images = base_color_maps(mesh, appearance, texture)
+    names = {material: f"{stem}_{OBJ_MAP_SUFFIX[material]}.png" for material in images}
     files = {f"{stem}.obj": obj_text(vertices, mesh, f"{stem}.mtl").encode("utf-8"),
-             f"{stem}.mtl": mtl_text(appearance, {k: name for k, (name, _) in maps.items()}).encode("utf-8")}
-    for name, image in maps.values():
-        files[name] = png_bytes(image)
+             f"{stem}.mtl": mtl_text(appearance, names).encode("utf-8")}
+    for material, image in images.items():
+        files[names[material]] = png_bytes(image)
     return files
 
 

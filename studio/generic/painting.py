@@ -126,8 +126,7 @@ def appearance_colors(mesh: GenericMesh, appearance: Appearance | None = None) -
 
     a = appearance or Appearance()
     # painted on the generic face, so one look's colours serve every face (a crowd's thousands)
-    key = (id(mesh), None if a.skin_color is None else tuple(map(float, a.skin_color)),
-           None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
+    key = (id(mesh), *_look(a))
     cached = _COLORS.get(key)
     if cached is None or cached[0] is not mesh:
         if len(_COLORS) > 64:
@@ -138,6 +137,12 @@ def appearance_colors(mesh: GenericMesh, appearance: Appearance | None = None) -
 
 
 _COLORS: dict[tuple, tuple] = {}
+
+
+def _look(a: Appearance) -> tuple:
+    """What of a look the paint depends on, as plain numbers: (skin, iris, brow thickness)."""
+    return (None if a.skin_color is None else tuple(map(float, a.skin_color)),
+            None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
 
 
 #: Width and height of a painted base-colour map (texels): the brows' edges and
@@ -170,8 +175,7 @@ def painted_texture(mesh: GenericMesh, appearance: Appearance | None = None, mat
         sRGB, row 0 at v = 1 (an image's top).
     """
     a = appearance or Appearance()
-    key = (id(mesh), material, int(size), None if a.skin_color is None else tuple(map(float, a.skin_color)),
-           None if a.iris_color is None else tuple(map(float, a.iris_color)), float(a.eyebrow_thickness))
+    key = (id(mesh), material, int(size), *_look(a))
     cached = _TEXTURES.get(key)
     if cached is not None and cached[0] is mesh:
         return cached[1]
@@ -184,6 +188,15 @@ def painted_texture(mesh: GenericMesh, appearance: Appearance | None = None, mat
 
 
 _TEXTURES: dict[tuple, tuple] = {}
+
+
+def base_color_maps(mesh: GenericMesh, appearance: Appearance | None = None,
+                    texture: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The skin materials' base-colour images for the exports: a photo face's texture
+    (``texture``) for the face skin, else, and for the back of the head, the painted
+    colours (:func:`painted_texture`). Material name -> (S, S, 3) uint8."""
+    return {name: texture if texture is not None and name == TEXTURED_MATERIAL
+            else painted_texture(mesh, appearance, name) for name in SKIN_MATERIALS}
 
 
 def _bake(mesh: GenericMesh, appearance: Appearance, material: str, size: int) -> np.ndarray:
@@ -215,9 +228,7 @@ def _painted_map(mesh: GenericMesh, appearance: Appearance, material: str, size:
     if layout is None or layout[0] is not mesh:
         layout = _LAYOUTS[id(mesh)] = (mesh, array_digest(mesh.vertices, mesh.triangles, mesh.triangle_uvs, mesh.uvs,
                                                           mesh.triangle_material))
-    look = [None if appearance.skin_color is None else [float(c) for c in appearance.skin_color],
-            None if appearance.iris_color is None else [float(c) for c in appearance.iris_color],
-            float(appearance.eyebrow_thickness)]
+    look = [None if v is None else list(v) if isinstance(v, tuple) else v for v in _look(appearance)]
     key = artifact_key("painted-map", 1, [generic_face_dir() / "materials.toml", generic_face_dir() / "feature_points.toml"],
                        [sys.modules[__name__], appearance_module, uv_layout], [size, material, layout[1], look])
     arrays = load_or_build(Artifact("painted-map", key, lambda: {"image": _bake(mesh, appearance, material, size)},

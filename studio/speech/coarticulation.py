@@ -139,14 +139,11 @@ def _quiet_before(audio: np.ndarray, sample_rate: int, at: float, quiet: float) 
     return (n if not loud.any() else n - 1 - int(np.flatnonzero(loud)[-1])) * win / sample_rate
 
 
-def _loudness_floor(audio: np.ndarray, sample_rate: int) -> float:
-    """The RMS below which a window of the clip counts as quiet (CLOSURE_QUIET x its loudest)."""
+def _window_rms(audio: np.ndarray, sample_rate: int) -> tuple[np.ndarray, int]:
+    """RMS of the clip's successive windows of CLOSURE_WINDOW_S, and the window's length in samples."""
     win = max(int(round(CLOSURE_WINDOW_S * sample_rate)), 1)
     n = len(audio) // win
-    if n == 0:
-        return 0.0
-    rms = np.sqrt((audio[:n * win].astype(np.float64).reshape(n, win) ** 2).mean(axis=1))
-    return CLOSURE_QUIET * float(rms.max())
+    return np.sqrt((audio[:n * win].astype(np.float64).reshape(n, win) ** 2).mean(axis=1)), win
 
 
 def closures(segs: list[Segment], table: PhonemeTable, audio: np.ndarray | None = None,
@@ -176,14 +173,14 @@ def closures(segs: list[Segment], table: PhonemeTable, audio: np.ndarray | None 
     if not segs:
         return out
     have_audio = audio is not None and sample_rate and len(audio)
-    quiet = _loudness_floor(audio, sample_rate) if have_audio else 0.0
+    quiet = 0.0
     # the first sound: the audio's first loud window, or the first non-pause segment
     voiced = [s for s in segs if s.viseme]
     onset = voiced[0].start if voiced else segs[0].start
     if have_audio:
-        win = max(int(round(CLOSURE_WINDOW_S * sample_rate)), 1)
-        n = len(audio) // win
-        rms = np.sqrt((audio[:n * win].astype(np.float64).reshape(n, win) ** 2).mean(axis=1))
+        rms, win = _window_rms(audio, sample_rate)
+        # a window is quiet below CLOSURE_QUIET x the clip's loudest
+        quiet = CLOSURE_QUIET * float(rms.max()) if len(rms) else 0.0
         loud = np.flatnonzero(rms >= quiet)
         if len(loud):
             onset = loud[0] * win / sample_rate
